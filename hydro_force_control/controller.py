@@ -1,0 +1,218 @@
+"""Proxy-based force controller (paper eq. 13) with the energy-based stabilizer (eq. 36).
+
+The controller drives a virtual "proxy" of mass ``M_x`` and viscosity ``B_x`` with the force error
+``f_d - f`` and asks the valve, through the inverse quasi-static model ``Theta_s``, for the opening
+that would move the actuator at the proxy's velocity ``v_x`` under the present force ``f``.
+The stabilizer (Sec. 4) bounds ``v_x`` so that the energy stored in the contact plus the energy
+still travelling through the deadtime moves towards the target energy ``f_d^2 / (2 K^_r)``.
+
+Eq. (35)/(36c) are implemented as corrected by ``paper/ERRATA.md``: the first branch is
+``[v_n, v_P]`` and the energy window has ``floor(T^_d / T)`` samples of the *estimated* deadtime.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+from itertools import islice
+import math
+from typing import NamedTuple
+
+from hydro_force_control.hydraulics import QuasiStaticModel
+from hydro_force_control.spec import check_field_ranges, param
+
+# Longest estimated deadtime the energy history keeps without being resized (s); it lets
+# ``estimated_deadtime`` grow at runtime up to this value with no jump in V*_RE (the older
+# samples are already stored). Larger values are accepted; the history then grows on demand.
+ENERGY_HISTORY_SECONDS = 2.0
+
+# Branches of the stabilizer's velocity set X (eq. 36c).
+BRANCH_OFF = 'off'          # stabilizer disabled: plain eq. (13)
+BRANCH_PUSH = 'push'        # (V_D - V*_RE) f >= 0: X = [v_n, v_P], may add energy
+BRANCH_RETREAT = 'retreat'  # otherwise: X = [v_N, v_p], may only remove energy (and creep)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of the force controller, SI units; defaults from the paper's Sec. 5.1.
+
+    The velocity bounds are ``velocity_bound_min`` = v_N, ``velocity_creep_min`` = v_n,
+    ``velocity_creep_max`` = v_p and ``velocity_bound_max`` = v_P (written v_r in Sec. 5.1),
+    with ``v_N < v_n < 0 < v_p < v_P``.
+    """
+
+    period: float = param(0.01, 'Control period T (eq. 13)', 's', hi=1.0)
+    proxy_mass: float = param(8.0, 'Proxy mass M_x (eq. 11a)', 'kg')
+    proxy_viscosity: float = param(1.0e4, 'Proxy viscosity B_x (eq. 11a)', 'N s/m')
+    stabilizer_enabled: bool = param(True, 'Energy-based stabilizer on (eq. 36) or off (eq. 13)',
+                                     '')
+    estimated_stiffness: float = param(5.0e5, 'Estimated environment stiffness K^_r (eq. 36a/b)',
+                                       'N/m')
+    estimated_mass: float = param(6.0, 'Estimated moving mass M^ (eq. 36a)', 'kg',
+                                  lo_open=False)
+    estimated_deadtime: float = param(0.3, 'Estimated deadtime T^_d: energy window (eq. 36a)',
+                                      's', hi=10.0, lo_open=False)
+    velocity_bound_min: float = param(-2.5e-2, 'v_N: most negative proxy velocity (eq. 36c)',
+                                      'm/s', lo=-10.0)
+    velocity_creep_min: float = param(-1.0e-4, 'v_n: retreat always allowed (eq. 36c)', 'm/s',
+                                      lo=-10.0)
+    velocity_creep_max: float = param(5.0e-4, 'v_p: advance always allowed (eq. 36c)', 'm/s',
+                                      lo=-10.0, hi=10.0)
+    velocity_bound_max: float = param(2.0e-2, 'v_P: most positive proxy velocity (eq. 36c)',
+                                      'm/s', lo=-10.0, hi=10.0)
+
+    def __post_init__(self):
+        check_field_ranges(self)
+        v_N, v_n = self.velocity_bound_min, self.velocity_creep_min
+        v_p, v_P = self.velocity_creep_max, self.velocity_bound_max
+        if not v_N < v_n < 0.0 < v_p < v_P:
+            raise ValueError(
+                'velocity bounds must satisfy v_N < v_n < 0 < v_p < v_P, got '
+                f'velocity_bound_min={v_N!r}, velocity_creep_min={v_n!r}, '
+                f'velocity_creep_max={v_p!r}, velocity_bound_max={v_P!r}')
+
+    @property
+    def window_length(self):
+        """Number of past samples in the energy window, ``floor(T^_d / T)`` (ERRATA item 2)."""
+        return energy_window_length(self.estimated_deadtime, self.period)
+
+
+def energy_window_length(estimated_deadtime, period):
+    """Return ``floor(estimated_deadtime / period)`` robust to binary rounding.
+
+    ``0.3 / 0.01`` is 29.999999999999996 in floating point; an exact multiple must count as
+    such, so ratios within 1e-9 of an integer are rounded to it.
+    """
+    ratio = estimated_deadtime / period
+    nearest = round(ratio)
+    if abs(ratio - nearest) <= 1e-9 * max(1.0, abs(ratio)):
+        return int(nearest)
+    return int(math.floor(ratio))
+
+
+class ControllerState(NamedTuple):
+    """What one control cycle computed (for plots and the state topic); SI units.
+
+    ``v_x_raw`` is eq. (13a) before the stabilizer, ``v_x`` after the projection (36d);
+    ``bound_min``/``bound_max`` is the set X of eq. (36c) (infinite when the stabilizer is off);
+    ``limited`` is -1/+1 when ``v_x`` was clipped to the lower/upper bound, else 0.
+    """
+
+    f: float
+    f_d: float
+    v: float
+    v_x_raw: float
+    v_x: float
+    V_RE: float
+    V_D: float
+    branch: str
+    bound_min: float
+    bound_max: float
+    limited: int
+    u: float
+
+
+INITIAL_STATE = ControllerState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, BRANCH_OFF, -math.inf,
+                                math.inf, 0, 0.0)
+
+
+class ForceController:
+    """One control cycle per :meth:`step`: eq. (13), or eq. (36) with the stabilizer.
+
+    Plain values in, plain values out; the caller owns timing (call every ``period``).
+    """
+
+    def __init__(self, params=None, model=None):
+        self.model = model if model is not None else QuasiStaticModel()
+        self._history = deque()
+        self._apply(params if params is not None else ControllerParams())
+        self.reset()
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def params(self):
+        """The :class:`ControllerParams` in force."""
+        return self._params
+
+    def set_params(self, params):
+        """Apply new parameters at a cycle boundary without a jump.
+
+        The proxy velocity is kept. The energy history is kept too, so a change of
+        ``estimated_deadtime`` only changes how many stored samples the window sums (up to
+        ``ENERGY_HISTORY_SECONDS``; beyond that, samples not yet stored count as zero).
+        """
+        self._apply(params)
+
+    def _apply(self, params):
+        if not isinstance(params, ControllerParams):
+            raise TypeError(f'params must be ControllerParams, got {type(params).__name__}')
+        self._params = params
+        p = params
+        self._n = p.window_length
+        keep = max(self._n, energy_window_length(ENERGY_HISTORY_SECONDS, p.period))
+        if self._history.maxlen != keep:
+            self._history = deque(self._history, maxlen=keep)
+        # Constants of eq. (13a)/(36d): v_x = (M_x v_x_prev + (f_d - f) T) / (M_x + B_x T).
+        self._den = p.proxy_mass + p.proxy_viscosity * p.period
+        self._half_inv_k = 0.5 / p.estimated_stiffness
+        self._half_m = 0.5 * p.estimated_mass
+
+    def reset(self, v_x=0.0):
+        """Clear the proxy (to ``v_x``, m/s) and the energy window: a bumpless (re)start."""
+        if not math.isfinite(v_x):
+            raise ValueError(f'v_x must be finite, got {v_x!r}')
+        self._v_x = float(v_x)
+        self._history.clear()
+        self._state = INITIAL_STATE._replace(v_x_raw=self._v_x, v_x=self._v_x)
+
+    @property
+    def state(self):
+        """The last cycle's :class:`ControllerState`."""
+        return self._state
+
+    @property
+    def proxy_velocity(self):
+        """The proxy velocity ``v_x`` of the last cycle (m/s)."""
+        return self._v_x
+
+    def stored_energy(self):
+        """Return ``sum_{i=1}^{floor(T^_d/T)} T f_{k-i} v_{x,k-i}`` (J), the V_E term of (36a)."""
+        n = self._n
+        if n <= 0:
+            return 0.0
+        return math.fsum(islice(reversed(self._history), n))
+
+    # ------------------------------------------------------------------ the control law
+    def step(self, f, f_d, v):
+        """Run one cycle and return the valve command ``u`` in [-1, 1].
+
+        ``f``: measured actuator force (N, from the chamber pressures), ``f_d``: target force (N),
+        ``v``: measured rod velocity (m/s, only used by the stabilizer's kinetic-energy term).
+        Non-finite inputs raise ``ValueError`` and leave the controller unchanged.
+        """
+        if not (math.isfinite(f) and math.isfinite(f_d) and math.isfinite(v)):
+            raise ValueError(f'non-finite controller input: f={f!r}, f_d={f_d!r}, v={v!r}')
+        p = self._params
+        T = p.period
+        v_x_raw = (p.proxy_mass * self._v_x + (f_d - f) * T) / self._den     # (13a), (36d)
+        # V*_RE and V_D are computed with the stabilizer off too: they are worth plotting.
+        V_RE = f * f * self._half_inv_k + self._half_m * v * v + self.stored_energy()    # (36a)
+        V_D = f_d * f_d * self._half_inv_k                                             # (36b)
+        if p.stabilizer_enabled:
+            if (V_D - V_RE) * f >= 0.0:                                                # (36c)
+                branch, lo, hi = BRANCH_PUSH, p.velocity_creep_min, p.velocity_bound_max
+            else:
+                branch, lo, hi = BRANCH_RETREAT, p.velocity_bound_min, p.velocity_creep_max
+            if v_x_raw < lo:                                                           # (36d)
+                v_x, limited = lo, -1
+            elif v_x_raw > hi:
+                v_x, limited = hi, 1
+            else:
+                v_x, limited = v_x_raw, 0
+        else:
+            branch, lo, hi, v_x, limited = BRANCH_OFF, -math.inf, math.inf, v_x_raw, 0
+        u = self.model.theta_s(v_x, f)                                                # (13b)
+        # The window stores T f_k v_x,k, the energy this command will deliver after T_d.
+        self._history.append(T * f * v_x)
+        self._v_x = v_x
+        self._state = ControllerState(f, f_d, v, v_x_raw, v_x, V_RE, V_D, branch, lo, hi,
+                                      limited, u)
+        return u

@@ -1,0 +1,302 @@
+"""Quasi-static model of the valve-manipulated actuator of paper Sec. 2.2 (Gamma, Lambda, Theta_s).
+
+This implements ``design/quasi-static-model.md``: the relations (5) among the rod velocity ``v``
+(m/s, positive extends), the command ``u`` in [-1, 1] (mapped to the four main valves by eq. 3)
+and the actuator force ``f = A_h P_h - A_r P_r`` (N) for the circuit with a constant-flow pump,
+a fixed bleed, a pump relief, head and rod port reliefs with make-up checks and a load check.
+Relief and check valves are ideal; orifices follow eq. (4). Tank pressure is 0 (gauge).
+
+Everything here is plain Python floats (no numpy, no ROS) because ``theta_s`` runs once per
+control cycle and must be cheap.
+"""
+
+from dataclasses import dataclass
+import math
+
+from hydro_force_control.spec import check_field_ranges, check_finite as _check_finite, param
+
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Circuit parameters of the actuator, SI units; defaults are the paper's Table 1.
+
+    Attributes
+    ----------
+    Q : pump flow rate, m^3/s (constant-flow pump).
+    A_h, A_r : head-side and rod-side piston areas, m^2.
+    P_hM, P_rM, P_M : head-port, rod-port and pump relief pressures, Pa (gauge).
+    u_b : fixed opening ratio of the bleed valve, in (0, 1].
+    a_ph, a_pr, a_th, a_tr : maximum opening areas of the four main valves, m^2
+        (pump-to-head, pump-to-rod, head-to-tank, rod-to-tank).
+    a_b : maximum opening area of the bleed valve, m^2.
+    C : discharge coefficient of all five valves (dimensionless).
+    rho : oil density, kg/m^3.
+
+    """
+
+    Q: float = param(4.17e-4, 'Pump flow rate (constant-flow pump)', 'm^3/s')
+    A_h: float = param(8.04e-4, 'Head-side piston area', 'm^2')
+    A_r: float = param(5.50e-4, 'Rod-side piston area', 'm^2')
+    P_hM: float = param(2.0e6, 'Head-port relief pressure (gauge)', 'Pa')
+    P_rM: float = param(2.0e6, 'Rod-port relief pressure (gauge)', 'Pa')
+    P_M: float = param(2.0e6, 'Pump relief pressure (gauge)', 'Pa')
+    u_b: float = param(0.1, 'Fixed opening ratio of the bleed valve', '1', hi=1.0)
+    a_ph: float = param(1.9e-5, 'Maximum opening area, pump-to-head valve', 'm^2')
+    a_pr: float = param(1.9e-5, 'Maximum opening area, pump-to-rod valve', 'm^2')
+    a_th: float = param(1.9e-5, 'Maximum opening area, head-to-tank valve', 'm^2')
+    a_tr: float = param(1.9e-5, 'Maximum opening area, rod-to-tank valve', 'm^2')
+    a_b: float = param(8.2e-6, 'Maximum opening area of the bleed valve', 'm^2')
+    C: float = param(0.6, 'Discharge coefficient of all five valves', '1')
+    rho: float = param(880.0, 'Oil density', 'kg/m^3')
+
+    def __post_init__(self):
+        check_field_ranges(self)
+
+    def flow_coefficient(self, area):
+        """Return ``c = C a sqrt(2 / rho)`` of eq. (4) for an opening area ``a`` (m^2)."""
+        return self.C * area * math.sqrt(2.0 / self.rho)
+
+
+class QuasiStaticModel:
+    """Gamma, Lambda and Theta_s of the quasi-static actuator model (paper eqs. 5-6).
+
+    ``at_wall`` selects Theta_s where ``f`` is at or beyond the relief limit opposite to ``v``:
+    ``'zero'`` (the paper's choice, Sec. 2.2 / Fig. 3d: ``u = 0``) or ``'continuous'`` (the wall
+    opening ``u_wall(v)``, which also satisfies eq. 6 and keeps Theta_s continuous in ``f``).
+    """
+
+    AT_WALL_CHOICES = ('zero', 'continuous')
+
+    def __init__(self, params=None, at_wall='zero'):
+        if at_wall not in self.AT_WALL_CHOICES:
+            raise ValueError(f'at_wall must be one of {self.AT_WALL_CHOICES}, got {at_wall!r}')
+        self.params = params if params is not None else ActuatorParams()
+        self.at_wall = at_wall
+        p = self.params
+        self._c_ph = p.flow_coefficient(p.a_ph)
+        self._c_pr = p.flow_coefficient(p.a_pr)
+        self._c_th = p.flow_coefficient(p.a_th)
+        self._c_tr = p.flow_coefficient(p.a_tr)
+        self._cbub = p.flow_coefficient(p.a_b) * p.u_b
+        self.F_hM = p.A_h * p.P_hM
+        self.F_rM = p.A_r * p.P_rM
+        self.P_s0 = self.pump_pressure(0.0)
+        # Lower ends of the load-holding bands at v = 0 (design note section 6).
+        self._hold_hi = p.A_h * min(self.P_s0, p.P_hM)
+        self._hold_lo = -p.A_r * min(self.P_s0, p.P_rM)
+
+    # ------------------------------------------------------------------ circuit pieces
+    def force_limits(self):
+        """Return the force range ``(-F_rM, F_hM)`` (N) set by the port reliefs."""
+        return (-self.F_rM, self.F_hM)
+
+    def pump_pressure(self, q):
+        """Pump-line pressure ``P_s^A(q)`` (Pa) when a flow ``q`` (m^3/s) leaves towards the valve.
+
+        Bleed plus pump relief balance (design note section 4):
+        ``min(((Q - q) / (c_b u_b))^2, P_M)``, and 0 once the actuator takes the whole pump flow.
+        """
+        p = self.params
+        if q >= p.Q:
+            return 0.0
+        return min(((p.Q - q) / self._cbub) ** 2, p.P_M)
+
+    # ------------------------------------------------------------------ Gamma
+    def gamma(self, v, u):
+        """Return the closed force interval ``Gamma(v, u) = (f_lo, f_hi)`` in N (design note 6).
+
+        ``v`` in m/s, ``u`` in [-1, 1]. A singleton is returned as ``(f, f)``.
+        """
+        _check_finite('v', v)
+        _check_finite('u', u)
+        if abs(u) > 1.0:
+            raise ValueError(f'u must be in [-1, 1], got {u!r}')
+        if u > 0.0:
+            if v > 0.0:
+                f = self._force_extending(v, u)
+                return (f, f)
+            if v == 0.0:
+                return (self._hold_hi, self.F_hM)
+            return (self.F_hM, self.F_hM)
+        if u < 0.0:
+            if v < 0.0:
+                f = self._force_retracting(-v, -u)
+                return (f, f)
+            if v == 0.0:
+                return (-self.F_rM, self._hold_lo)
+            return (-self.F_rM, -self.F_rM)
+        if v > 0.0:
+            return (-self.F_rM, -self.F_rM)
+        if v < 0.0:
+            return (self.F_hM, self.F_hM)
+        return (-self.F_rM, self.F_hM)
+
+    def _force_extending(self, v, w):
+        # u > 0, v > 0: meter-in head pressure is a projection of H (design note 5).
+        p = self.params
+        q = p.A_h * v
+        p_h = self.pump_pressure(q) - (q / (self._c_ph * w)) ** 2
+        p_h = min(max(p_h, 0.0), p.P_hM)
+        p_r = min((p.A_r * v / (self._c_tr * w)) ** 2, p.P_rM)
+        return p.A_h * p_h - p.A_r * p_r
+
+    def _force_retracting(self, s, w):
+        # u < 0, v < 0 with s = |v|, w = |u|: mirror of the extending case.
+        p = self.params
+        q = p.A_r * s
+        p_r = self.pump_pressure(q) - (q / (self._c_pr * w)) ** 2
+        p_r = min(max(p_r, 0.0), p.P_rM)
+        p_h = min((p.A_h * s / (self._c_th * w)) ** 2, p.P_hM)
+        return p.A_h * p_h - p.A_r * p_r
+
+    def gamma_range(self, v):
+        """Return ``Gamma(v, B)``, the forces reachable at velocity ``v`` with some ``u`` in B."""
+        if v > 0.0:
+            return (-self.F_rM, self.gamma(v, 1.0)[1])
+        if v < 0.0:
+            return (self.gamma(v, -1.0)[0], self.F_hM)
+        return (-self.F_rM, self.F_hM)
+
+    # ------------------------------------------------------------------ Lambda
+    def wall_velocity(self, u):
+        """Return ``v_wall(u)`` (m/s): where Gamma(., u) reaches the relief wall (design note 9).
+
+        For ``u > 0`` the smallest ``v`` with ``Gamma(v, u) = -F_rM``; for ``u < 0`` the largest
+        ``v`` with ``Gamma(v, u) = F_hM``. Zero for ``u = 0``.
+        """
+        p = self.params
+        if u > 0.0:
+            cu = self._c_ph * u
+            head_empty = min(p.Q * cu / (cu + self._cbub), cu * math.sqrt(p.P_M)) / p.A_h
+            return max(head_empty, self._c_tr * u * math.sqrt(p.P_rM) / p.A_r)
+        if u < 0.0:
+            cw = -self._c_pr * u
+            rod_empty = min(p.Q * cw / (cw + self._cbub), cw * math.sqrt(p.P_M)) / p.A_r
+            return -max(rod_empty, -self._c_th * u * math.sqrt(p.P_hM) / p.A_h)
+        return 0.0
+
+    def lam(self, u, f):
+        """Return ``Lambda(u, f) = (v_lo, v_hi)`` in m/s, or ``None`` when it is empty.
+
+        Closed-form walls and holding bands, bisection on the strictly monotone Gamma(., u) in the
+        interior (design note 9). Unbounded ends are ``-inf`` / ``inf``.
+        """
+        _check_finite('u', u)
+        _check_finite('f', f)
+        if abs(u) > 1.0:
+            raise ValueError(f'u must be in [-1, 1], got {u!r}')
+        if f > self.F_hM or f < -self.F_rM:
+            return None
+        if u == 0.0:
+            if f == self.F_hM:
+                return (-INF, 0.0)
+            if f == -self.F_rM:
+                return (0.0, INF)
+            return (0.0, 0.0)
+        if u > 0.0:
+            if f == self.F_hM:
+                return (-INF, 0.0)
+            if f == -self.F_rM:
+                return (self.wall_velocity(u), INF)
+            if f >= self._hold_hi:
+                return (0.0, 0.0)
+            v = self._bisect(lambda x: self._force_extending(x, u) - f, 0.0, self.wall_velocity(u))
+            return (v, v)
+        if f == -self.F_rM:
+            return (0.0, INF)
+        if f == self.F_hM:
+            return (-INF, self.wall_velocity(u))
+        if f <= self._hold_lo:
+            return (0.0, 0.0)
+        v = -self._bisect(lambda s: f - self._force_retracting(s, -u), 0.0, -self.wall_velocity(u))
+        return (v, v)
+
+    @staticmethod
+    def _bisect(fun, lo, hi):
+        # fun is continuous and strictly decreasing on (lo, hi), fun(lo+) > 0 > fun(hi).
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if mid <= lo or mid >= hi:
+                break
+            if fun(mid) > 0.0:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+    # ------------------------------------------------------------------ Theta_s
+    def theta_s(self, v, f, at_wall=None):
+        """Return ``u = Theta_s(v, f)`` in [-1, 1], the single-valued inverse of eq. (6).
+
+        Exact closed form of design note 8.2: at fixed ``v`` the force is piecewise linear in
+        ``y = 1/u^2``, so the segment where it passes ``f`` is interpolated exactly.
+        ``v`` in m/s, ``f`` in N. ``at_wall`` overrides the model's wall choice.
+        """
+        if v == 0.0:
+            return 0.0
+        p = self.params
+        mode = self.at_wall if at_wall is None else at_wall
+        if v > 0.0:
+            # Extension: g(y) = A_h proj([0, P_hM], S - a y) - A_r min(b y, P_rM), non-increasing.
+            if f <= -self.F_rM:
+                return self._u_wall(v) if mode == 'continuous' else 0.0
+            S = self.pump_pressure(p.A_h * v)
+            a = (p.A_h * v / self._c_ph) ** 2
+            b = (p.A_r * v / self._c_tr) ** 2
+
+            def g(y):
+                return p.A_h * min(max(S - a * y, 0.0), p.P_hM) - p.A_r * min(b * y, p.P_rM)
+
+            kinks = ((S - p.P_hM) / a, S / a, p.P_rM / b)
+            y = self._invert(g, kinks, f, sign=1.0)
+            return 1.0 if y <= 1.0 else 1.0 / math.sqrt(y)
+        # Retraction: g(y) = A_h min(a y, P_hM) - A_r proj([0, P_rM], S - b y), non-decreasing.
+        if f >= self.F_hM:
+            return self._u_wall(v) if mode == 'continuous' else 0.0
+        s = -v
+        S = self.pump_pressure(p.A_r * s)
+        a = (p.A_h * s / self._c_th) ** 2
+        b = (p.A_r * s / self._c_pr) ** 2
+
+        def g(y):
+            return p.A_h * min(a * y, p.P_hM) - p.A_r * min(max(S - b * y, 0.0), p.P_rM)
+
+        kinks = (p.P_hM / a, (S - p.P_rM) / b, S / b)
+        y = self._invert(g, kinks, f, sign=-1.0)
+        return -1.0 if y <= 1.0 else -1.0 / math.sqrt(y)
+
+    @staticmethod
+    def _invert(g, kinks, f, sign):
+        """Smallest ``y >= 1`` with ``g(y) = f`` for a monotone piecewise-linear ``g``.
+
+        ``sign = 1`` for non-increasing ``g``, ``-1`` for non-decreasing. Returns 1 when ``f`` is
+        beyond ``g(1)`` (saturation). The caller guarantees that ``f`` is strictly inside the
+        far wall, which ``g`` reaches at its last kink.
+        """
+        y0 = 1.0
+        g0 = sign * g(y0)
+        sf = sign * f
+        if sf >= g0:
+            return 1.0
+        for y1 in sorted(k for k in kinks if k > 1.0):
+            g1 = sign * g(y1)
+            if g1 <= sf:
+                if g1 == g0:
+                    return y0
+                return y0 + (y1 - y0) * (g0 - sf) / (g0 - g1)
+            y0, g0 = y1, g1
+        return y0
+
+    def _u_wall(self, v):
+        # Largest |u| that still gives the far relief wall at velocity v (design note 7).
+        p = self.params
+        if v > 0.0:
+            S = self.pump_pressure(p.A_h * v)
+            head = INF if S <= 0.0 else p.A_h * v / (self._c_ph * math.sqrt(S))
+            return min(1.0, head, p.A_r * v / (self._c_tr * math.sqrt(p.P_rM)))
+        s = -v
+        S = self.pump_pressure(p.A_r * s)
+        rod = INF if S <= 0.0 else p.A_r * s / (self._c_pr * math.sqrt(S))
+        return -min(1.0, rod, p.A_h * s / (self._c_th * math.sqrt(p.P_hM)))
