@@ -1,4 +1,5 @@
-"""Proxy-based force controller (paper eq. 13) with the energy-based stabilizer (eq. 36).
+"""
+Proxy-based force controller (paper eq. 13) with the energy-based stabilizer (eq. 36).
 
 The controller drives a virtual "proxy" of mass ``M_x`` and viscosity ``B_x`` with the force error
 ``f_d - f`` and asks the valve, through the inverse quasi-static model ``Theta_s``, for the opening
@@ -32,7 +33,8 @@ BRANCH_RETREAT = 'retreat'  # otherwise: X = [v_N, v_p], may only remove energy 
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Parameters of the force controller, SI units; defaults from the paper's Sec. 5.1.
+    """
+    Parameters of the force controller, SI units; defaults from the paper's Sec. 5.1.
 
     The velocity bounds are ``velocity_bound_min`` = v_N, ``velocity_creep_min`` = v_n,
     ``velocity_creep_max`` = v_p and ``velocity_bound_max`` = v_P (written v_r in Sec. 5.1),
@@ -71,12 +73,13 @@ class ControllerParams:
 
     @property
     def window_length(self):
-        """Number of past samples in the energy window, ``floor(T^_d / T)`` (ERRATA item 2)."""
+        """Return the energy window length ``floor(T^_d / T)`` in samples (ERRATA item 2)."""
         return energy_window_length(self.estimated_deadtime, self.period)
 
 
 def energy_window_length(estimated_deadtime, period):
-    """Return ``floor(estimated_deadtime / period)`` robust to binary rounding.
+    """
+    Return ``floor(estimated_deadtime / period)`` robust to binary rounding.
 
     ``0.3 / 0.01`` is 29.999999999999996 in floating point; an exact multiple must count as
     such, so ratios within 1e-9 of an integer are rounded to it.
@@ -89,7 +92,8 @@ def energy_window_length(estimated_deadtime, period):
 
 
 class ControllerState(NamedTuple):
-    """What one control cycle computed (for plots and the state topic); SI units.
+    """
+    What one control cycle computed (for plots and the state topic); SI units.
 
     ``v_x_raw`` is eq. (13a) before the stabilizer, ``v_x`` after the projection (36d);
     ``bound_min``/``bound_max`` is the set X of eq. (36c) (infinite when the stabilizer is off);
@@ -115,7 +119,8 @@ INITIAL_STATE = ControllerState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, BRANCH_OFF, -
 
 
 class ForceController:
-    """One control cycle per :meth:`step`: eq. (13), or eq. (36) with the stabilizer.
+    """
+    One control cycle per :meth:`step`: eq. (13), or eq. (36) with the stabilizer.
 
     Plain values in, plain values out; the caller owns timing (call every ``period``).
     """
@@ -129,11 +134,12 @@ class ForceController:
     # ------------------------------------------------------------------ configuration
     @property
     def params(self):
-        """The :class:`ControllerParams` in force."""
+        """Return the :class:`ControllerParams` in force."""
         return self._params
 
     def set_params(self, params):
-        """Apply new parameters at a cycle boundary without a jump.
+        """
+        Apply new parameters at a cycle boundary without a jump.
 
         The proxy velocity is kept. The energy history is kept too, so a change of
         ``estimated_deadtime`` only changes how many stored samples the window sums (up to
@@ -165,12 +171,12 @@ class ForceController:
 
     @property
     def state(self):
-        """The last cycle's :class:`ControllerState`."""
+        """Return the last cycle's :class:`ControllerState`."""
         return self._state
 
     @property
     def proxy_velocity(self):
-        """The proxy velocity ``v_x`` of the last cycle (m/s)."""
+        """Return the proxy velocity ``v_x`` of the last cycle (m/s)."""
         return self._v_x
 
     def stored_energy(self):
@@ -182,7 +188,8 @@ class ForceController:
 
     # ------------------------------------------------------------------ the control law
     def step(self, f, f_d, v):
-        """Run one cycle and return the valve command ``u`` in [-1, 1].
+        """
+        Run one cycle and return the valve command ``u`` in [-1, 1].
 
         ``f``: measured actuator force (N, from the chamber pressures), ``f_d``: target force (N),
         ``v``: measured rod velocity (m/s, only used by the stabilizer's kinetic-energy term).

@@ -1,4 +1,5 @@
-"""Quasi-static model of the valve-manipulated actuator of paper Sec. 2.2 (Gamma, Lambda, Theta_s).
+"""
+Quasi-static model of the valve-manipulated actuator of paper Sec. 2.2 (Gamma, Lambda, Theta_s).
 
 This implements ``design/quasi-static-model.md``: the relations (5) among the rod velocity ``v``
 (m/s, positive extends), the command ``u`` in [-1, 1] (mapped to the four main valves by eq. 3)
@@ -20,7 +21,8 @@ INF = math.inf
 
 @dataclass(frozen=True)
 class ActuatorParams:
-    """Circuit parameters of the actuator, SI units; defaults are the paper's Table 1.
+    """
+    Circuit parameters of the actuator, SI units; defaults are the paper's Table 1.
 
     Attributes
     ----------
@@ -60,7 +62,8 @@ class ActuatorParams:
 
 
 class QuasiStaticModel:
-    """Gamma, Lambda and Theta_s of the quasi-static actuator model (paper eqs. 5-6).
+    """
+    Gamma, Lambda and Theta_s of the quasi-static actuator model (paper eqs. 5-6).
 
     ``at_wall`` selects Theta_s where ``f`` is at or beyond the relief limit opposite to ``v``:
     ``'zero'`` (the paper's choice, Sec. 2.2 / Fig. 3d: ``u = 0``) or ``'continuous'`` (the wall
@@ -93,7 +96,8 @@ class QuasiStaticModel:
         return (-self.F_rM, self.F_hM)
 
     def pump_pressure(self, q):
-        """Pump-line pressure ``P_s^A(q)`` (Pa) when a flow ``q`` (m^3/s) leaves towards the valve.
+        """
+        Pump-line pressure ``P_s^A(q)`` (Pa) when a flow ``q`` (m^3/s) leaves towards the valve.
 
         Bleed plus pump relief balance (design note section 4):
         ``min(((Q - q) / (c_b u_b))^2, P_M)``, and 0 once the actuator takes the whole pump flow.
@@ -105,7 +109,8 @@ class QuasiStaticModel:
 
     # ------------------------------------------------------------------ Gamma
     def gamma(self, v, u):
-        """Return the closed force interval ``Gamma(v, u) = (f_lo, f_hi)`` in N (design note 6).
+        """
+        Return the closed force interval ``Gamma(v, u) = (f_lo, f_hi)`` in N (design note 6).
 
         ``v`` in m/s, ``u`` in [-1, 1]. A singleton is returned as ``(f, f)``.
         """
@@ -161,7 +166,8 @@ class QuasiStaticModel:
 
     # ------------------------------------------------------------------ Lambda
     def wall_velocity(self, u):
-        """Return ``v_wall(u)`` (m/s): where Gamma(., u) reaches the relief wall (design note 9).
+        """
+        Return ``v_wall(u)`` (m/s): where Gamma(., u) reaches the relief wall (design note 9).
 
         For ``u > 0`` the smallest ``v`` with ``Gamma(v, u) = -F_rM``; for ``u < 0`` the largest
         ``v`` with ``Gamma(v, u) = F_hM``. Zero for ``u = 0``.
@@ -178,7 +184,8 @@ class QuasiStaticModel:
         return 0.0
 
     def lam(self, u, f):
-        """Return ``Lambda(u, f) = (v_lo, v_hi)`` in m/s, or ``None`` when it is empty.
+        """
+        Return ``Lambda(u, f) = (v_lo, v_hi)`` in m/s, or ``None`` when it is empty.
 
         Closed-form walls and holding bands, bisection on the strictly monotone Gamma(., u) in the
         interior (design note 9). Unbounded ends are ``-inf`` / ``inf``.
@@ -228,7 +235,8 @@ class QuasiStaticModel:
 
     # ------------------------------------------------------------------ Theta_s
     def theta_s(self, v, f, at_wall=None):
-        """Return ``u = Theta_s(v, f)`` in [-1, 1], the single-valued inverse of eq. (6).
+        """
+        Return ``u = Theta_s(v, f)`` in [-1, 1], the single-valued inverse of eq. (6).
 
         Exact closed form of design note 8.2: at fixed ``v`` the force is piecewise linear in
         ``y = 1/u^2``, so the segment where it passes ``f`` is interpolated exactly.
@@ -269,7 +277,8 @@ class QuasiStaticModel:
 
     @staticmethod
     def _invert(g, kinks, f, sign):
-        """Smallest ``y >= 1`` with ``g(y) = f`` for a monotone piecewise-linear ``g``.
+        """
+        Smallest ``y >= 1`` with ``g(y) = f`` for a monotone piecewise-linear ``g``.
 
         ``sign = 1`` for non-increasing ``g``, ``-1`` for non-decreasing. Returns 1 when ``f`` is
         beyond ``g(1)`` (saturation). The caller guarantees that ``f`` is strictly inside the

@@ -1,4 +1,5 @@
-"""Declarative parameter fields: one source of truth for defaults, ranges, units and docs.
+"""
+Declarative parameter fields: one source of truth for defaults, ranges, units and docs.
 
 Core dataclasses (``ActuatorParams``, ``ControllerParams``, ``PlantParams``) declare each field
 with :func:`param`; the metadata validates values on construction and drives the ROS parameter
@@ -12,7 +13,8 @@ INF = math.inf
 
 
 def param(default, description, unit, lo=0.0, hi=INF, lo_open=True):
-    """Declare a dataclass field with the metadata that drives ROS parameters and docs.
+    """
+    Declare a dataclass field with the metadata that drives ROS parameters and docs.
 
     ``lo``/``hi`` bound the value (``lo`` exclusive when ``lo_open``); the metadata is read by
     ``hydro_force_control.parameters`` to declare node parameters and render the README table.
@@ -22,7 +24,8 @@ def param(default, description, unit, lo=0.0, hi=INF, lo_open=True):
 
 
 def check_field_ranges(obj):
-    """Validate every field of a dataclass declared with :func:`param` against its range.
+    """
+    Validate every field of a dataclass declared with :func:`param` against its range.
 
     Raises ``ValueError`` naming the field and the value.
     """
