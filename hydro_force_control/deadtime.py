@@ -17,7 +17,8 @@ import math
 
 
 def delay_samples(deadtime, period):
-    """Return ``deadtime / period`` as an exact whole number of samples.
+    """
+    Return ``deadtime / period`` as an exact whole number of samples.
 
     Raises ``ValueError`` when the deadtime (s) is negative or not a multiple of the period (s)
     to within 1e-9 of a sample: an offline run delays by whole controller samples only.
@@ -57,7 +58,8 @@ class DelayLine:
 
 
 class TimedDelayQueue:
-    """Release each value ``deadtime`` seconds after it was pushed (times in seconds).
+    """
+    Release each value ``deadtime`` seconds after it was pushed (times in seconds).
 
     * A deadtime change applies to values pushed after it (release times are fixed on push).
       After a decrease, a newer value can fall due before older ones: it is released and the
@@ -83,7 +85,7 @@ class TimedDelayQueue:
 
     @property
     def deadtime(self):
-        """Return the deadtime (s) applied to values pushed from now on."""
+        """Return the delay (s) applied to values pushed from now on."""
         return self._deadtime
 
     def set_deadtime(self, deadtime):
