@@ -1,0 +1,703 @@
+"""
+Orifice-level dynamic model of the circuit of paper Sec. 2.2 (the simulated "truth").
+
+The controller inverts the quasi-static model of ``hydraulics.py``; this plant is a more detailed
+dynamic model of the same circuit (``design/plant-and-experiments.md`` sections 1-4) so that the
+modelling error between the two is what a simulation tests.
+
+Gauge frame
+    All pressures are gauge pressures in Pa with the tank at 0. The make-up check valves keep both
+    chambers (and the pump line) at or above the tank, so every pressure state is ``>= 0``. Only
+    the entrained-air model uses absolute pressure (``P + 101325 Pa``). ``measure()`` reports gauge
+    pressures (the ROS node adds the atmosphere for ``sensor_msgs/FluidPressure``).
+
+States
+    pump-line pressure ``P_s``, head and rod chamber pressures ``P_h``, ``P_r`` (Pa), rod position
+    ``p`` (m, 0 = fully retracted, positive extends) and velocity ``v`` (m/s), spool position ``x``
+    (opening ratio in [-1, 1]) and its rate, plus a queue of past commands (transport delay).
+
+Model (SI units)
+    * Chambers, eq. (7) with position-dependent volumes ``V_h = V_h0 + A_h p``,
+      ``V_r = V_r0 + A_r (stroke - p)`` (guarded to a minimum) and a pressure-dependent effective
+      bulk modulus with entrained air: ``1/E(P) = 1/E_oil + 1/E_hose + a0 p_atm / (P + p_atm)^2``.
+      The last term is Boyle's law (isothermal) for an air volume fraction ``a0`` measured at
+      atmospheric pressure, to first order in ``a0`` (the standard isothermal entrained-air model,
+      e.g. Simscape Fluids' isothermal liquid with ``n = 1``, for ``a0 << 1``). ``E_hose`` lumps
+      the compliance of hoses and cylinder walls into the whole chamber volume.
+    * Orifices, eq. (4), regularised near zero pressure drop (Simscape / Modelica):
+      ``q = c a dP / (dP^2 + p_cr^2)^(1/4)``, ``c = C a_max sqrt(2/rho)``, ``a`` the opening.
+    * Main valves mapped from the spool by eq. (3). The effective opening of each open valve is
+      ``w_d * (g + (1 - g) min(1, w_d / knee))`` where ``w_d`` is the spool stroke beyond the dead
+      zone (rescaled to [0, 1]) and ``g = flow_gain``: the delivered flow is ``g`` times nominal at
+      tiny openings and ramps linearly to nominal at ``flow_gain_knee``.
+    * Constant pump flow ``Q``; bleed orifice ``c_b u_b``; pump, head and rod reliefs open
+      linearly between the set pressure and set + ``relief_override`` (where each passes ``Q``);
+      the load-holding check valve sits in series with the P-port of the spool and opens above
+      ``load_check_cracking_pressure``; make-up checks from tank are ideal (a stiff conductance
+      plus an exact projection to the tank pressure, i.e. zero cracking in the gauge frame).
+    * Mechanics, eq. (10b): ``M dv/dt = A_h P_h - A_r P_r + f_r + g - B v - friction(v)``, with
+      optional Coulomb + Stribeck friction (smoothed sign), stiff penalty end stops at ``p = 0``
+      and ``p = stroke``, and a unilateral environment at ``contact_position``:
+      ``f_r = -max(0, K_r d + B_r dd/dt)`` for ``d = p - p_0 > 0``, else 0 (it never pulls).
+    * Spool: second-order lag ``x'' = w_n^2 (u(t - transport_delay) - x) - 2 zeta w_n x'``,
+      limited to [-1, 1].
+
+Numerics
+    The plant is stiff (oil/mass mode ~1e3 rad/s, reliefs and orifices with time constants of
+    ~1e-5 s). Each internal step is one backward-Euler step: first the (one-way coupled, linear)
+    spool, then the pressures and the velocity ``(P_s, P_h, P_r, v)`` together by Newton's method
+    with the 4x4 Jacobian eliminated by hand (an arrowhead structure: two scalar eliminations and a
+    2x2 solve), in plain Python floats. The position follows ``p_{k+1} = p_k + h v_{k+1}``. The
+    chamber equations are written in the conservative form ``V (psi(P_{k+1}) - psi(P_k)) / h =
+    sum(q) - dV/dt`` with ``psi' = 1/E``, so the air nonlinearity is integrated exactly.
+    ``HydraulicPlant.derivatives`` exposes the same continuous-time right-hand side for reference
+    solvers.
+"""
+
+from collections import deque
+from dataclasses import dataclass, field, fields, replace
+import math
+from typing import NamedTuple
+
+from hydro_force_control.hydraulics import ActuatorParams
+import numpy as np
+
+P_ATM = 101325.0
+"""Atmospheric pressure (Pa), used only by the entrained-air model (absolute pressure)."""
+
+ENVIRONMENTS = ('free', 'rubber', 'steel')
+PRESETS = ('paper_lab', 'ideal')
+
+# Environment stiffness / damping per kind [paper Sec. 5.1 and design note section 2].
+_ENVIRONMENT_DEFAULTS = {
+    'free': (5.0e5, 500.0),
+    'rubber': (5.0e5, 500.0),
+    'steel': (1.0e6, 500.0),
+}
+
+_MIN_VOLUME_FRACTION = 0.1  # V >= 0.1 V_0: guard against a chamber volume going to zero.
+_NEWTON_MAX_ITER = 20
+_NEWTON_TOL_P = 1.0  # Pa
+_NEWTON_TOL_V = 1.0e-7  # m/s
+
+
+def _meta(description, unit, lo=None, hi=None):
+    return {'description': description, 'unit': unit, 'min': lo, 'max': hi}
+
+
+def _param(default, description, unit, lo=None, hi=None):
+    return field(default=default, metadata=_meta(description, unit, lo, hi))
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """
+    Parameters of the simulated plant, SI units (the defaults are the ``paper_lab`` preset).
+
+    The circuit's Table 1 values come from ``actuator`` (one source of truth); every other field is
+    plant-only. Each field carries ``metadata`` (description, unit, min, max) for parameter tables.
+    Assumed values and their reasons:
+
+    * ``mass`` 6 kg: rod plus weight [paper Sec. 5.1].
+    * ``viscosity`` 200 N s/m: the viscous part of the friction of design note section 2
+      [assumption].
+    * ``stroke`` 0.20 m, ``contact_position`` 0.10 m, ``initial_position`` 0.098 m (2 mm short of
+      the block, so a controller first has to approach) [assumption].
+    * ``head_dead_volume``, ``rod_dead_volume``, ``pump_line_volume`` 1e-4 m^3 [assumption,
+      design note section 3].
+    * ``oil_bulk_modulus`` 1.6 GPa, ``hose_bulk_modulus`` 0.7 GPa, ``air_fraction`` 0.5 %
+      [assumption, design note section 3]. With the isothermal air model this gives
+      ``E ~ 0.34 GPa`` and a hydraulic stiffness ``W ~ 1.8e6 N/m`` at ~200 N of contact force,
+      inside the 0.7e6-2e6 N/m that section 4 says the rig needs.
+    * ``transition_pressure`` (p_cr) 1e4 Pa [assumption, Simscape-like].
+    * ``relief_override`` 0.1 MPa [assumption, design note section 2].
+    * ``load_check_cracking_pressure`` 0.03 MPa [assumption, 0.02-0.05 MPa of the design note].
+    * ``makeup_conductance`` 4e-6 m^3/(s Pa): the make-ups pass 10 Q at 1 kPa below tank; the
+      remaining tiny undershoot is projected away, so they act as ideal checks.
+    * spool 20 Hz, damping 0.7, no dead zone [assumption]; ``transport_delay`` 0.02 s so that the
+      spool lag plus the delay give the rig's ~0.03 s command-to-motion deadtime [paper Sec. 5.2].
+    * ``flow_gain`` 0.5 with ``flow_gain_knee`` 1.0: a flow-gain deficit at small openings lowers
+      the small-signal loop gain, as section 4 of the design note argues (g ~ 0.35-0.5).
+    * friction: Coulomb 50 N, Stribeck peak 80 N at 5 mm/s, smoothed within 1e-4 m/s
+      [assumption, design note section 2].
+    * environment: rubber ``K_r = 5e5 N/m`` [paper], ``B_r = 500 N s/m`` (within the 300-1000 N s/m
+      of the design note); steel ``1e6 N/m`` effective [design note], 500 N s/m [assumption].
+    * end stops 1e8 N/m, 5e4 N s/m (about critical damping of 6 kg) [assumption].
+    * pressure noise 2 kPa std [assumption]; encoder 5 um [paper Sec. 5.1].
+    * ``initial_head_pressure`` 0.3 MPa, with the rod pressure set for zero hydraulic force
+      (a rod at rest after an earlier motion holds some pressure) [assumption].
+    * ``internal_step`` 1e-3 s: backward Euler is stable at any step; 1e-3 s keeps the cost of
+      ``advance(u, 0.01)`` low while the step-refinement error stays small (see the tests).
+    """
+
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    mass: float = _param(6.0, 'moving mass M of eq. (10b)', 'kg', 1e-3, 1e4)
+    viscosity: float = _param(200.0, 'viscosity B of eq. (10b)', 'N s/m', 0.0, 1e6)
+    stroke: float = _param(0.20, 'cylinder stroke (p in [0, stroke])', 'm', 1e-3, 10.0)
+    contact_position: float = _param(0.10, 'rod position where the environment starts', 'm',
+                                     0.0, 10.0)
+    initial_position: float = _param(0.098, 'rod position at t = 0 and after reset()', 'm',
+                                     0.0, 10.0)
+    head_dead_volume: float = _param(1e-4, 'head chamber volume at p = 0 (V_h0)', 'm^3',
+                                     1e-7, 1.0)
+    rod_dead_volume: float = _param(1e-4, 'rod chamber volume at p = stroke (V_r0)', 'm^3',
+                                    1e-7, 1.0)
+    pump_line_volume: float = _param(1e-4, 'volume of the pump line (V_s)', 'm^3', 1e-7, 1.0)
+    oil_bulk_modulus: float = _param(1.6e9, 'bulk modulus of air-free oil', 'Pa', 1e7, 1e11)
+    hose_bulk_modulus: float = _param(0.7e9, 'effective modulus of hose and wall compliance',
+                                      'Pa', 1e7, 1e12)
+    air_fraction: float = _param(0.005, 'entrained air volume fraction at atmospheric pressure',
+                                 '1', 0.0, 0.2)
+    transition_pressure: float = _param(1e4, 'orifice regularisation pressure p_cr', 'Pa',
+                                        1.0, 1e6)
+    relief_override: float = _param(1e5, 'pressure rise above set at which a relief passes Q',
+                                    'Pa', 1.0, 1e7)
+    load_check_cracking_pressure: float = _param(3e4, 'cracking pressure of the load check',
+                                                 'Pa', 0.0, 1e6)
+    makeup_conductance: float = _param(4e-6, 'linear conductance of each make-up check below '
+                                       'tank pressure', 'm^3/(s Pa)', 1e-12, 1.0)
+    spool_natural_frequency: float = _param(20.0, 'natural frequency of the spool lag', 'Hz',
+                                            0.1, 1e4)
+    spool_damping: float = _param(0.7, 'damping ratio of the spool lag', '1', 0.0, 10.0)
+    spool_dead_zone: float = _param(0.0, 'spool dead zone as a fraction of full opening', '1',
+                                    0.0, 0.5)
+    flow_gain: float = _param(0.5, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0)
+    flow_gain_knee: float = _param(1.0, 'opening at which the flow gain reaches 1', '1',
+                                   1e-3, 1.0)
+    transport_delay: float = _param(0.02, 'transport delay of the command inside the plant',
+                                    's', 0.0, 10.0)
+    coulomb_friction: float = _param(50.0, 'Coulomb friction force', 'N', 0.0, 1e5)
+    stribeck_friction: float = _param(80.0, 'friction peak at zero velocity (Stribeck)', 'N',
+                                      0.0, 1e5)
+    stribeck_velocity: float = _param(5e-3, 'Stribeck velocity', 'm/s', 1e-6, 10.0)
+    friction_smoothing_velocity: float = _param(1e-4, 'velocity scale of the smoothed sign',
+                                                'm/s', 1e-8, 1.0)
+    environment: str = _param('rubber', "environment kind: 'free', 'rubber' or 'steel'", '')
+    environment_stiffness: float = _param(5e5, 'contact stiffness K_r', 'N/m', 0.0, 1e10)
+    environment_damping: float = _param(500.0, 'contact damping B_r', 'N s/m', 0.0, 1e7)
+    end_stop_stiffness: float = _param(1e8, 'stiffness of the end stops', 'N/m', 1e3, 1e11)
+    end_stop_damping: float = _param(5e4, 'damping of the end stops', 'N s/m', 0.0, 1e8)
+    external_force: float = _param(0.0, 'external force g of eq. (10b), positive extends', 'N',
+                                   -1e6, 1e6)
+    pressure_noise_std: float = _param(2e3, 'std of the pressure sensor noise', 'Pa', 0.0, 1e6)
+    noise_seed: int = _param(0, 'seed of the sensor-noise generator', '', 0, 2 ** 63 - 1)
+    encoder_resolution: float = _param(5e-6, 'encoder resolution', 'm', 1e-9, 1e-2)
+    initial_head_pressure: float = _param(3e5, 'head pressure at t = 0 (rod pressure balances '
+                                          'it to zero force)', 'Pa', 0.0, 1e8)
+    internal_step: float = _param(1e-3, 'backward-Euler internal step', 's', 1e-6, 1e-2)
+
+    def __post_init__(self):
+        if not isinstance(self.actuator, ActuatorParams):
+            raise ValueError(f'actuator must be an ActuatorParams, got {self.actuator!r}')
+        for f in fields(self):
+            if f.name in ('actuator', 'environment'):
+                continue
+            value = getattr(self, f.name)
+            if f.name == 'noise_seed':
+                if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                    raise ValueError(f'noise_seed must be a non-negative int, got {value!r}')
+                continue
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                    or not math.isfinite(value)):
+                raise ValueError(f'{f.name} must be a finite number, got {value!r}')
+            lo, hi = f.metadata['min'], f.metadata['max']
+            if lo is not None and value < lo:
+                raise ValueError(f'{f.name} must be >= {lo}, got {value!r}')
+            if hi is not None and value > hi:
+                raise ValueError(f'{f.name} must be <= {hi}, got {value!r}')
+        if self.environment not in ENVIRONMENTS:
+            raise ValueError(
+                f'environment must be one of {ENVIRONMENTS}, got {self.environment!r}')
+        if self.contact_position > self.stroke:
+            raise ValueError(f'contact_position must be <= stroke ({self.stroke}), '
+                             f'got {self.contact_position!r}')
+        if self.initial_position > self.stroke:
+            raise ValueError(f'initial_position must be <= stroke ({self.stroke}), '
+                             f'got {self.initial_position!r}')
+        if self.stribeck_friction < self.coulomb_friction and self.stribeck_friction > 0.0:
+            raise ValueError('stribeck_friction must be 0 or >= coulomb_friction, '
+                             f'got {self.stribeck_friction!r}')
+        a = self.actuator
+        if self.initial_head_pressure > a.P_hM:
+            raise ValueError(f'initial_head_pressure must be <= P_hM ({a.P_hM}), '
+                             f'got {self.initial_head_pressure!r}')
+        if self.initial_head_pressure * a.A_h / a.A_r > a.P_rM:
+            raise ValueError('initial_head_pressure must be <= P_rM A_r / A_h '
+                             f'({a.P_rM * a.A_r / a.A_h}), got {self.initial_head_pressure!r}')
+
+    @staticmethod
+    def preset_names():
+        """Return the preset names accepted by ``preset``."""
+        return PRESETS
+
+    @staticmethod
+    def environment_names():
+        """Return the environment kinds accepted by ``preset`` and ``environment``."""
+        return ENVIRONMENTS
+
+    @classmethod
+    def preset(cls, name, environment='rubber', **overrides):
+        """
+        Return a preset: ``'paper_lab'`` (first calibration guess) or ``'ideal'`` (stress case).
+
+        ``environment`` is ``'free'``, ``'rubber'`` or ``'steel'`` and sets the contact stiffness
+        and damping; ``overrides`` replace any other field.
+
+        ``'ideal'`` differs from ``'paper_lab'`` in: ``flow_gain`` 1, no entrained air, no
+        Coulomb/Stribeck friction, no sensor noise, no load-check cracking pressure, and a hose
+        modulus of 4.8 GPa so that ``1/(1/1.6 + 1/4.8) = 1.2 GPa``, the bulk modulus behind the
+        design note's ``W_0 = 6.6e6 N/m`` (section 3). Spool lag and transport delay (the rig's
+        own deadtime) are kept.
+        """
+        if name not in PRESETS:
+            raise ValueError(f'name must be one of {PRESETS}, got {name!r}')
+        if environment not in ENVIRONMENTS:
+            raise ValueError(f'environment must be one of {ENVIRONMENTS}, got {environment!r}')
+        stiffness, damping = _ENVIRONMENT_DEFAULTS[environment]
+        values = {'environment': environment, 'environment_stiffness': stiffness,
+                  'environment_damping': damping}
+        if name == 'ideal':
+            values.update(flow_gain=1.0, air_fraction=0.0, coulomb_friction=0.0,
+                          stribeck_friction=0.0, pressure_noise_std=0.0,
+                          load_check_cracking_pressure=0.0, hose_bulk_modulus=4.8e9)
+        values.update(overrides)
+        return cls(**values)
+
+    def replace(self, **changes):
+        """Return a copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+class Measurement(NamedTuple):
+    """Sensor values: time (s), gauge head / rod pressures (Pa), encoder position (m)."""
+
+    t: float
+    head_pressure: float
+    rod_pressure: float
+    position: float
+
+
+class Truth(NamedTuple):
+    """
+    Ground truth for analysis (SI units, gauge pressures).
+
+    ``contact_force`` is the (non-negative) force the environment pushes the rod back with;
+    ``at_relief`` is true when a port relief is open or the force is at a relief limit.
+    """
+
+    t: float
+    hydraulic_force: float
+    contact_force: float
+    position: float
+    velocity: float
+    in_contact: bool
+    spool: float
+    pump_pressure: float
+    head_pressure: float
+    rod_pressure: float
+    at_relief: bool
+
+
+STATE_NAMES = ('pump_pressure', 'head_pressure', 'rod_pressure', 'position', 'velocity',
+               'spool', 'spool_rate')
+
+
+class HydraulicPlant:
+    """Orifice-level dynamic plant; ``advance(u, duration)`` integrates it by backward Euler."""
+
+    def __init__(self, params=None):
+        self.params = params if params is not None else PlantParams()
+        if not isinstance(self.params, PlantParams):
+            raise ValueError(f'params must be a PlantParams, got {self.params!r}')
+        pp = self.params
+        a = pp.actuator
+        self._Q = a.Q
+        self._Ah = a.A_h
+        self._Ar = a.A_r
+        self._PM = a.P_M
+        self._PhM = a.P_hM
+        self._PrM = a.P_rM
+        self._c_ph = a.flow_coefficient(a.a_ph)
+        self._c_pr = a.flow_coefficient(a.a_pr)
+        self._c_th = a.flow_coefficient(a.a_th)
+        self._c_tr = a.flow_coefficient(a.a_tr)
+        self._cbub = a.flow_coefficient(a.a_b) * a.u_b
+        self._k_rel = a.Q / pp.relief_override
+        self._pcr2 = pp.transition_pressure ** 2
+        self._crack = pp.load_check_cracking_pressure
+        self._g_mu = pp.makeup_conductance
+        self._comp = 1.0 / pp.oil_bulk_modulus + 1.0 / pp.hose_bulk_modulus
+        self._air = pp.air_fraction * P_ATM
+        self._wn = 2.0 * math.pi * pp.spool_natural_frequency
+        self._zeta = pp.spool_damping
+        self._dz = pp.spool_dead_zone
+        self._g = pp.flow_gain
+        self._knee = pp.flow_gain_knee
+        self._M = pp.mass
+        self._B = pp.viscosity
+        self._stroke = pp.stroke
+        self._Vh0 = pp.head_dead_volume
+        self._Vr0 = pp.rod_dead_volume
+        self._Vs = pp.pump_line_volume
+        self._env = pp.environment != 'free'
+        self._p0 = pp.contact_position
+        self._Kr = pp.environment_stiffness
+        self._Br = pp.environment_damping
+        self._Ks = pp.end_stop_stiffness
+        self._Bs = pp.end_stop_damping
+        self._gext = pp.external_force
+        self._Fc = pp.coulomb_friction
+        self._Fs = pp.stribeck_friction if pp.stribeck_friction > 0.0 else pp.coulomb_friction
+        self._vs = pp.stribeck_velocity
+        self._ve = pp.friction_smoothing_velocity
+        self._friction = self._Fc > 0.0 or self._Fs > 0.0
+        self._delay = pp.transport_delay
+        self._h = pp.internal_step
+        self.reset()
+
+    # ------------------------------------------------------------------ public API
+    def reset(self):
+        """Return to the initial state (time 0, rod at rest, spool closed, noise reseeded)."""
+        pp = self.params
+        self._t = 0.0
+        self._p = float(pp.initial_position)
+        self._v = 0.0
+        self._x = 0.0
+        self._xd = 0.0
+        self._ph = float(pp.initial_head_pressure)
+        self._pr = self._ph * self._Ah / self._Ar
+        self._ps = self._standby_pump_pressure()
+        self._hrel = False
+        self._rrel = False
+        self._history = deque([(-math.inf, 0.0)])
+        self._rng = np.random.default_rng(pp.noise_seed)
+        self._noise = (0.0, 0.0)
+        self._draw_noise()
+
+    @property
+    def time(self):
+        """Return the simulated time in s since the last reset."""
+        return self._t
+
+    def advance(self, u, duration):
+        """
+        Apply the command ``u`` (clipped to [-1, 1]) as a zero-order hold for ``duration`` s.
+
+        The interval is split into ``ceil(duration / internal_step)`` equal backward-Euler steps.
+        """
+        if isinstance(u, bool) or not isinstance(u, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(u):
+            raise ValueError(f'u must be a finite number, got {u!r}')
+        if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating)) \
+                or not math.isfinite(duration) or duration < 0.0:
+            raise ValueError(f'duration must be a finite number >= 0, got {duration!r}')
+        u = min(1.0, max(-1.0, float(u)))
+        duration = float(duration)
+        if duration == 0.0:
+            return
+        n = max(1, math.ceil(duration / self._h - 1e-9))
+        h = duration / n
+        t0 = self._t
+        delay = self._delay
+        if delay > 0.0:
+            hist = self._history
+            hist.append((t0, u))
+        for k in range(1, n + 1):
+            t_new = t0 + k * h
+            if delay > 0.0:
+                # Command active at t_new - delay (backward Euler evaluates inputs at t_{k+1}).
+                s = t_new - delay
+                while len(hist) > 1 and hist[1][0] <= s + 1e-12:
+                    hist.popleft()
+                cmd = hist[0][1]
+            else:
+                cmd = u
+            self._step(h, cmd)
+        self._t = t0 + duration
+        self._draw_noise()
+
+    def measure(self):
+        """Return the sensor values (gauge pressures with seeded noise, quantised encoder)."""
+        res = self.params.encoder_resolution
+        # Incremental encoder: the count of whole resolution steps passed (floor), 0 at p = 0.
+        pos = math.floor(self._p / res + 1e-9) * res
+        return Measurement(self._t, self._ph + self._noise[0], self._pr + self._noise[1], pos)
+
+    def truth(self):
+        """Return the ground truth: forces, motion, spool, pressures and the relief flag."""
+        f = self._Ah * self._ph - self._Ar * self._pr
+        fc = self._contact_force(self._p, self._v)
+        f_hm = self._Ah * self._PhM
+        f_rm = self._Ar * self._PrM
+        at_relief = self._hrel or self._rrel or f >= f_hm or f <= -f_rm
+        return Truth(self._t, f, fc, self._p, self._v, self._env and self._p > self._p0,
+                     self._x, self._ps, self._ph, self._pr, bool(at_relief))
+
+    def state(self):
+        """Return the continuous state as a tuple ordered as ``STATE_NAMES``."""
+        return (self._ps, self._ph, self._pr, self._p, self._v, self._x, self._xd)
+
+    def set_state(self, state):
+        """Set the continuous state (a sequence ordered as ``STATE_NAMES``); time is kept."""
+        vals = [float(s) for s in state]
+        if len(vals) != 7 or not all(math.isfinite(s) for s in vals):
+            raise ValueError(f'state must be 7 finite numbers, got {state!r}')
+        self._ps, self._ph, self._pr, self._p, self._v, self._x, self._xd = vals
+
+    def derivatives(self, state, u):
+        """
+        Continuous-time right-hand side ``d state / dt`` for the spool command ``u``.
+
+        The same element laws as the stepper, for reference solvers (e.g. scipy Radau). It omits
+        what is not an ODE: the transport delay (``u`` is the delayed command), the spool limits
+        and the projection of the make-ups (a smooth scenario stays inside them).
+        """
+        ps, ph, pr, p, v, x, xd = (float(s) for s in state)
+        fl = self._flows(ps, ph, pr, self._opening(x), x)
+        qs, qh, qr = fl[0], fl[1], fl[2]
+        vh, vr = self._volumes(p)
+        dps = qs / (self._Vs * self._dpsi(ps))
+        dph = (qh - self._Ah * v) / (vh * self._dpsi(ph))
+        dpr = (qr + self._Ar * v) / (vr * self._dpsi(pr))
+        force, _ = self._mech_force(ph, pr, p, v, 0.0)
+        dv = force / self._M
+        dxd = self._wn * self._wn * (u - x) - 2.0 * self._zeta * self._wn * xd
+        return (dps, dph, dpr, v, dv, xd, dxd)
+
+    # ------------------------------------------------------------------ model pieces
+    def _draw_noise(self):
+        std = self.params.pressure_noise_std
+        if std > 0.0:
+            n = self._rng.normal(0.0, std, 2)
+            self._noise = (float(n[0]), float(n[1]))
+
+    def _standby_pump_pressure(self):
+        # Q = c_b u_b sqrt(P) + k_rel (P - P_M) with the spool closed (Newton, monotone).
+        ps = self._PM
+        for _ in range(50):
+            q, g = self._orifice(self._cbub, ps)
+            r = q - self._Q
+            dr = g
+            if ps > self._PM:
+                r += self._k_rel * (ps - self._PM)
+                dr += self._k_rel
+            step = r / dr
+            ps -= step
+            if abs(step) < 1e-6:
+                break
+        return max(ps, 0.0)
+
+    def _orifice(self, cu, dp):
+        # Regularised eq. (4): q = c u dP / (dP^2 + p_cr^2)^(1/4), and dq/ddP.
+        s = dp * dp + self._pcr2
+        r = s ** -0.25
+        return cu * dp * r, cu * r * (s - 0.5 * dp * dp) / s
+
+    def _psi(self, p):
+        # psi(P) = int dP / E(P): linear oil + hose part, Boyle-law air part.
+        return self._comp * p - self._air / (p + P_ATM)
+
+    def _dpsi(self, p):
+        a = p + P_ATM
+        return self._comp + self._air / (a * a)
+
+    def _volumes(self, p):
+        vh = max(self._Vh0 + self._Ah * p, _MIN_VOLUME_FRACTION * self._Vh0)
+        vr = max(self._Vr0 + self._Ar * (self._stroke - p), _MIN_VOLUME_FRACTION * self._Vr0)
+        return vh, vr
+
+    def _opening(self, x):
+        # Effective main-valve opening of eq. (3) for spool position x: dead zone, then flow gain.
+        w = abs(x)
+        dz = self._dz
+        if w <= dz:
+            return 0.0
+        wd = (w - dz) / (1.0 - dz)
+        return wd * (self._g + (1.0 - self._g) * min(1.0, wd / self._knee))
+
+    def _flows(self, ps, ph, pr, a, x):
+        """
+        Net inflows into the pump line, head, rod (m^3/s) and their conductances (m^3/(s Pa)).
+
+        Returns ``(q_s, q_h, q_r, g_ss, g_hh, g_rr, g_ph, g_pr, head_relief, rod_relief)``
+        where ``g_ph`` / ``g_pr`` couple the pump line with the head / rod (through the spool).
+        """
+        pcr2 = self._pcr2
+        k_rel = self._k_rel
+        # Bleed and pump relief.
+        s = ps * ps + pcr2
+        r = s ** -0.25
+        q_s = self._Q - self._cbub * ps * r
+        g_ss = self._cbub * r * (s - 0.5 * ps * ps) / s
+        if ps > self._PM:
+            q_s -= k_rel * (ps - self._PM)
+            g_ss += k_rel
+        q_h = 0.0
+        q_r = 0.0
+        g_hh = 0.0
+        g_rr = 0.0
+        g_ph = 0.0
+        g_pr = 0.0
+        if a > 0.0:
+            if x > 0.0:
+                # u_ph = u_tr = a: pump -> (load check) -> head; rod -> tank.
+                dp = ps - ph - self._crack
+                if dp > 0.0:
+                    cu = self._c_ph * a
+                    s = dp * dp + pcr2
+                    r = s ** -0.25
+                    q = cu * dp * r
+                    g_ph = cu * r * (s - 0.5 * dp * dp) / s
+                    q_s -= q
+                    q_h += q
+                cu = self._c_tr * a
+                s = pr * pr + pcr2
+                r = s ** -0.25
+                q_r -= cu * pr * r
+                g_rr += cu * r * (s - 0.5 * pr * pr) / s
+            else:
+                # u_pr = u_th = a: pump -> (load check) -> rod; head -> tank.
+                dp = ps - pr - self._crack
+                if dp > 0.0:
+                    cu = self._c_pr * a
+                    s = dp * dp + pcr2
+                    r = s ** -0.25
+                    q = cu * dp * r
+                    g_pr = cu * r * (s - 0.5 * dp * dp) / s
+                    q_s -= q
+                    q_r += q
+                cu = self._c_th * a
+                s = ph * ph + pcr2
+                r = s ** -0.25
+                q_h -= cu * ph * r
+                g_hh += cu * r * (s - 0.5 * ph * ph) / s
+        h_open = ph > self._PhM
+        if h_open:
+            q_h -= k_rel * (ph - self._PhM)
+            g_hh += k_rel
+        elif ph < 0.0:
+            q_h -= self._g_mu * ph
+            g_hh += self._g_mu
+        r_open = pr > self._PrM
+        if r_open:
+            q_r -= k_rel * (pr - self._PrM)
+            g_rr += k_rel
+        elif pr < 0.0:
+            q_r -= self._g_mu * pr
+            g_rr += self._g_mu
+        if ps < 0.0:
+            q_s -= self._g_mu * ps
+            g_ss += self._g_mu
+        return (q_s, q_h, q_r, g_ss + g_ph + g_pr, g_hh + g_ph, g_rr + g_pr, g_ph, g_pr,
+                h_open, r_open)
+
+    def _contact_force(self, p, v):
+        # Unilateral environment of eq. (14)/Remark 5: pushes back, never pulls.
+        if not self._env:
+            return 0.0
+        d = p - self._p0
+        if d <= 0.0:
+            return 0.0
+        return max(0.0, self._Kr * d + self._Br * v)
+
+    def _mech_force(self, ph, pr, p, v, h):
+        """Net force of eq. (10b) on the mass and its derivative wrt v along p = p_k + h v."""
+        force = self._Ah * ph - self._Ar * pr + self._gext - self._B * v
+        dfdv = -self._B
+        if self._env:
+            d = p - self._p0
+            if d > 0.0:
+                fc = self._Kr * d + self._Br * v
+                if fc > 0.0:
+                    force -= fc
+                    dfdv -= self._Kr * h + self._Br
+        if p < 0.0:
+            fs = -self._Ks * p - self._Bs * v
+            if fs > 0.0:
+                force += fs
+                dfdv -= self._Ks * h + self._Bs
+        elif p > self._stroke:
+            fs = self._Ks * (p - self._stroke) + self._Bs * v
+            if fs > 0.0:
+                force -= fs
+                dfdv -= self._Ks * h + self._Bs
+        if self._friction:
+            ve = self._ve
+            vs = self._vs
+            root = math.sqrt(v * v + ve * ve)
+            sgn = v / root
+            dsgn = ve * ve / (root * root * root)
+            e = math.exp(-(v / vs) ** 2)
+            level = self._Fc + (self._Fs - self._Fc) * e
+            dlevel = (self._Fs - self._Fc) * e * (-2.0 * v / (vs * vs))
+            force -= level * sgn
+            dfdv -= level * dsgn + dlevel * sgn
+        return force, dfdv
+
+    def _step(self, h, cmd):
+        """One backward-Euler step of length h with the (delayed) spool command cmd."""
+        # Spool: linear second-order lag, backward Euler, then the stroke limits [-1, 1].
+        wn = self._wn
+        xd = (self._xd + h * wn * wn * (cmd - self._x)) / (
+            1.0 + 2.0 * self._zeta * wn * h + wn * wn * h * h)
+        x = self._x + h * xd
+        if x > 1.0:
+            x, xd = 1.0, 0.0
+        elif x < -1.0:
+            x, xd = -1.0, 0.0
+        self._x = x
+        self._xd = xd
+        a = self._opening(x)
+
+        # Pressures and velocity: Newton on the backward-Euler residuals.
+        ps0, ph0, pr0, p0, v0 = self._ps, self._ph, self._pr, self._p, self._v
+        psi = self._psi
+        dpsi = self._dpsi
+        psi_s0, psi_h0, psi_r0 = psi(ps0), psi(ph0), psi(pr0)
+        ah, ar, m = self._Ah, self._Ar, self._M
+        vs_h = self._Vs / h
+        ps, ph, pr, v = ps0, ph0, pr0, v0
+        h_open = r_open = False
+        for _ in range(_NEWTON_MAX_ITER):
+            p = p0 + h * v
+            vh, vr = self._volumes(p)
+            (q_s, q_h, q_r, g_ss, g_hh, g_rr, g_ph, g_pr, h_open, r_open) = self._flows(
+                ps, ph, pr, a, x)
+            force, dfdv = self._mech_force(ph, pr, p, v, h)
+            r_s = vs_h * (psi(ps) - psi_s0) - q_s
+            r_h = vh / h * (psi(ph) - psi_h0) - q_h + ah * v
+            r_r = vr / h * (psi(pr) - psi_r0) - q_r - ar * v
+            r_v = m * (v - v0) / h - force
+            j_ss = vs_h * dpsi(ps) + g_ss
+            j_hh = vh / h * dpsi(ph) + g_hh
+            j_rr = vr / h * dpsi(pr) + g_rr
+            j_vv = m / h - dfdv
+            # Eliminate dPs (row s) and dv (row v), then solve the 2x2 system in dPh, dPr.
+            i_s = 1.0 / j_ss
+            i_v = 1.0 / j_vv
+            a11 = j_hh - g_ph * g_ph * i_s + ah * ah * i_v
+            a22 = j_rr - g_pr * g_pr * i_s + ar * ar * i_v
+            a12 = -g_ph * g_pr * i_s - ah * ar * i_v
+            b1 = -r_h - g_ph * r_s * i_s + ah * r_v * i_v
+            b2 = -r_r - g_pr * r_s * i_s - ar * r_v * i_v
+            det = a11 * a22 - a12 * a12
+            d_ph = (b1 * a22 - a12 * b2) / det
+            d_pr = (a11 * b2 - a12 * b1) / det
+            d_ps = (-r_s + g_ph * d_ph + g_pr * d_pr) * i_s
+            d_v = (-r_v + ah * d_ph - ar * d_pr) * i_v
+            # Keep the iterate where psi is defined (absolute pressure > 0).
+            ps = max(ps + d_ps, -0.5 * P_ATM)
+            ph = max(ph + d_ph, -0.5 * P_ATM)
+            pr = max(pr + d_pr, -0.5 * P_ATM)
+            v += d_v
+            if (abs(d_ph) < _NEWTON_TOL_P and abs(d_pr) < _NEWTON_TOL_P
+                    and abs(d_ps) < _NEWTON_TOL_P and abs(d_v) < _NEWTON_TOL_V):
+                break
+        # Ideal make-up checks: project the (tiny) undershoot back to the tank pressure.
+        self._ps = ps if ps > 0.0 else 0.0
+        self._ph = ph if ph > 0.0 else 0.0
+        self._pr = pr if pr > 0.0 else 0.0
+        self._v = v
+        self._p = p0 + h * v
+        self._hrel = h_open
+        self._rrel = r_open
