@@ -18,7 +18,8 @@ The run is deterministic: the same scenario gives the same trace bit for bit.
 from dataclasses import dataclass, field, fields, replace
 import math
 from pathlib import Path
-from typing import Tuple
+import re
+from typing import Optional, Tuple
 
 from hydro_force_control.controller import ControllerParams, ForceController
 from hydro_force_control.deadtime import delay_samples, DelayLine
@@ -79,8 +80,8 @@ class TargetProfile:
         (8.0 s to 2.5 s by 0.1 s in the paper: 56 cycles, 294 s). The phase is continuous;
         before ``start`` and after the last cycle the target is ``offset`` (N).
         """
-        values = dict(offset=offset, amplitude=amplitude, first_period=first_period,
-                      last_period=last_period, period_step=period_step, start=start)
+        values = {'offset': offset, 'amplitude': amplitude, 'first_period': first_period,
+                  'last_period': last_period, 'period_step': period_step, 'start': start}
         for name, value in values.items():
             if not math.isfinite(value):
                 raise ValueError(f'chirp {name} must be finite, got {value!r}')
@@ -156,6 +157,8 @@ class Scenario:
 
     ``actuator`` is the controller's model of the circuit (Theta_s and the force from the
     pressures); it defaults to Table 1 and may differ from ``plant.actuator`` on purpose.
+    ``command``, if set, replaces the controller by an open-loop valve command profile
+    ``u(t)`` (clipped to [-1, 1]), as in the paper's deadtime experiment (Sec. 5.2, E0).
     """
 
     controller: ControllerParams = field(default_factory=ControllerParams)
@@ -168,6 +171,7 @@ class Scenario:
     duration: float = 22.0
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
     name: str = 'scenario'
+    command: Optional[TargetProfile] = None
 
     def __post_init__(self):
         for name in ('deadtime', 'start_time', 'duration'):
@@ -191,7 +195,8 @@ class Scenario:
         Keys: ``name``, ``deadtime``, ``start_time``, ``duration``, ``controller`` (fields of
         ``ControllerParams``), ``plant`` (``preset``, ``environment`` and fields of
         ``PlantParams``, with ``actuator`` for its circuit), ``actuator`` (the controller's
-        model) and ``target`` (``steps`` or ``chirp``). Unknown keys are errors.
+        model), ``target`` (``steps`` or ``chirp``) and ``command`` (an open-loop valve profile
+        in the same form, instead of the controller). Unknown keys are errors.
         """
         if not isinstance(spec, dict):
             raise ValueError(f'a scenario must be a mapping, got {type(spec).__name__}')
@@ -213,13 +218,33 @@ class Scenario:
             changes['plant'] = _plant_from_dict(base.plant, spec['plant'])
         if 'target' in spec:
             changes['target'] = TargetProfile.from_dict(spec['target'])
-        return replace(base, **changes)
+        if 'command' in spec:
+            changes['command'] = (None if spec['command'] is None
+                                  else TargetProfile.from_dict(spec['command']))
+        try:
+            return replace(base, **changes)
+        except TypeError as exc:
+            raise ValueError(f'scenario: {exc}') from None
 
     @classmethod
     def from_yaml(cls, path):
         """Load a scenario file (the ``scenario:`` block of an experiment file, or the file)."""
         spec = load_yaml(path)
         return cls.from_dict(spec.get('scenario', spec) if isinstance(spec, dict) else spec)
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads ``1.0e4`` and ``5e5`` as floats (YAML 1.2), as ROS does."""
+
+
+_Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$""", re.X),
+    list('-+0123456789.'))
 
 
 def load_yaml(path):
@@ -230,7 +255,7 @@ def load_yaml(path):
     except OSError as exc:
         raise ValueError(f'cannot read {path}: {exc.strerror}') from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f' at line {mark.line + 1}' if mark is not None else ''
@@ -357,6 +382,7 @@ def simulate(scenario, progress=None):
     delay = DelayLine(delay_samples(scenario.deadtime, T))
     velocity_estimator = VelocityEstimator(T)
     target = scenario.target
+    command = scenario.command
     actuator = scenario.actuator
     start_k = int(math.ceil(scenario.start_time / T - 1e-9))
     rows = np.zeros((n, len(TRACE_FIELDS)))
@@ -366,7 +392,11 @@ def simulate(scenario, progress=None):
         f = force_from_pressures(meas.head_pressure, meas.rod_pressure, actuator)
         v = velocity_estimator.update(meas.position, t)
         f_d = target(t)
-        if k >= start_k:
+        if command is not None:
+            u_cmd = min(max(command(t), -1.0), 1.0)
+            v_x_raw = v_x = V_RE = V_D = 0.0
+            limited = 0
+        elif k >= start_k:
             if k == start_k:
                 controller.reset()
             u_cmd = controller.step(f, f_d, v)

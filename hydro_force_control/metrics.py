@@ -1,0 +1,209 @@
+"""
+Metrics of a closed-loop run (design note ``plant-and-experiments.md`` section 5).
+
+Per plateau of a step target (after the controller starts): settling time into a band of
+``max(5 % of |step|, 10 N)``, overshoot, and in the steady window (the plateau's last 2 s) the RMS
+error, bias, oscillation half-amplitude and dominant frequency. Over the run: contact-loss count,
+fraction of time at a relief limit, fraction of cycles where the stabilizer's projection was
+active, max |v|. For a chirp target: per-cycle gain and phase from a least-squares sine fit.
+Forces are the measured hydraulic force ``f`` (what the controller regulates) unless stated.
+"""
+
+from dataclasses import asdict, dataclass
+import math
+
+import numpy as np
+
+STEADY_WINDOW = 2.0          # s, the last part of each plateau
+BAND_FRACTION = 0.05         # settling band: 5 % of the step ...
+BAND_MIN = 10.0              # ... but at least 10 N
+
+
+@dataclass(frozen=True)
+class Plateau:
+    """Metrics of one constant-target segment (forces in N, times in s, frequency in Hz)."""
+
+    start: float
+    end: float
+    target: float
+    step: float
+    settling_time: float     # nan when the force never stays inside the band
+    overshoot_pct: float
+    steady_rms: float
+    steady_bias: float
+    oscillation: float       # half of peak-to-peak in the steady window
+    frequency: float         # dominant oscillation frequency in the steady window (nan if flat)
+
+
+def _plateaus(trace, scenario):
+    target = scenario.target
+    start = scenario.start_time
+    t_end = trace.t[-1] + scenario.controller.period
+    edges = [t for t in target.times if t > start] if target.kind == 'steps' else []
+    bounds = [start] + edges + [t_end]
+    return [(a, b) for a, b in zip(bounds, bounds[1:]) if b - a > 1e-9]
+
+
+def dominant_frequency(t, x, min_cycles=1.5):
+    """
+    Return the frequency (Hz) of the largest spectral peak of ``x(t)`` (mean removed).
+
+    The signal is zero-padded eight-fold for a finer peak location; nan when ``x`` is flat or
+    the window holds fewer than ``min_cycles`` cycles of the peak.
+    """
+    x = np.asarray(x, dtype=float) - np.mean(x)
+    if len(x) < 8 or np.ptp(x) <= 1e-9:
+        return math.nan
+    dt = float(t[1] - t[0])
+    n = 8 * len(x)
+    spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x)), n))
+    freqs = np.fft.rfftfreq(n, dt)
+    peak = freqs[1 + int(np.argmax(spectrum[1:]))]
+    if peak * (len(x) * dt) < min_cycles:
+        return math.nan
+    return float(peak)
+
+
+def plateau_metrics(trace, scenario):
+    """Return a list of :class:`Plateau` for the constant-target segments after the start."""
+    result = []
+    previous_target = None
+    for a, b in _plateaus(trace, scenario):
+        mask = (trace.t >= a - 1e-9) & (trace.t < b - 1e-9)
+        t, f = trace.t[mask], trace.f[mask]
+        if len(t) == 0:
+            continue
+        target = float(trace.f_d[mask][0])
+        if not np.all(trace.f_d[mask] == target):
+            continue  # not a constant segment (chirp)
+        # The first plateau's step starts from the force at activation, later ones from the
+        # previous target.
+        step = target - (float(f[0]) if previous_target is None else previous_target)
+        previous_target = target
+        band = max(BAND_FRACTION * abs(step), BAND_MIN)
+        err = f - target
+        steady = t >= (b - STEADY_WINDOW - 1e-9)
+        # Settled means inside the band from the settling time to the plateau's end, and at
+        # least over the whole steady window (a pass through the band is not settling).
+        outside = np.nonzero(np.abs(err) > band)[0]
+        if len(outside) == 0:
+            settling = 0.0
+        elif outside[-1] >= np.argmax(steady):
+            settling = math.nan
+        else:
+            settling = float(t[outside[-1] + 1] - a)
+        if abs(step) > 1e-9:
+            beyond = (f - target) * math.copysign(1.0, step)
+            overshoot = max(0.0, float(np.max(beyond))) / abs(step) * 100.0
+        else:
+            overshoot = 0.0
+        e_s = err[steady]
+        result.append(Plateau(
+            start=a, end=b, target=target, step=step, settling_time=settling,
+            overshoot_pct=overshoot, steady_rms=float(np.sqrt(np.mean(e_s ** 2))),
+            steady_bias=float(np.mean(e_s)), oscillation=float(np.ptp(f[steady]) / 2.0),
+            frequency=dominant_frequency(t[steady], f[steady])))
+    return result
+
+
+def contact_losses(trace, scenario):
+    """Count how often the rod leaves the environment after its first contact (controller on)."""
+    on = trace.in_contact[trace.active]
+    first = np.argmax(on) if on.any() else len(on)
+    on = on[first:]
+    return int(np.count_nonzero(on[:-1] & ~on[1:]))
+
+
+def chirp_cycles(trace, scenario):
+    """
+    Per chirp cycle: frequency (Hz), gain |F|/|F_d| and phase (deg, negative = lag) of ``f``.
+
+    Each cycle is fitted by least squares with ``c + a sin(w t') + b cos(w t')``.
+    """
+    target = scenario.target
+    if target.kind != 'chirp':
+        return []
+    rows = []
+    for start, period in zip(target.cycle_starts, target.cycle_periods):
+        mask = (trace.t >= start - 1e-9) & (trace.t < start + period - 1e-9)
+        if np.count_nonzero(mask) < 8:
+            continue
+        tt = trace.t[mask] - start
+        w = 2.0 * math.pi / period
+        basis = np.column_stack([np.ones_like(tt), np.sin(w * tt), np.cos(w * tt)])
+        coef_f, *_ = np.linalg.lstsq(basis, trace.f[mask], rcond=None)
+        coef_d, *_ = np.linalg.lstsq(basis, trace.f_d[mask], rcond=None)
+        amp_f = math.hypot(coef_f[1], coef_f[2])
+        amp_d = math.hypot(coef_d[1], coef_d[2])
+        phase = math.degrees(math.atan2(coef_f[2], coef_f[1]) - math.atan2(coef_d[2], coef_d[1]))
+        phase = (phase + 180.0) % 360.0 - 180.0
+        rows.append({'frequency': 1.0 / period, 'gain': amp_f / amp_d if amp_d else math.nan,
+                     'phase_deg': phase})
+    return rows
+
+
+def onset_delays(trace, scenario, counts=2):
+    """
+    Return the delays (s) from each open-loop command step to the start of motion (E0).
+
+    Motion starts at the first sample where the encoder has moved more than ``counts`` encoder
+    steps in the commanded direction since the step, as read off a plot like the paper's Fig. 8.
+    """
+    if scenario.command is None:
+        return []
+    threshold = counts * scenario.plant.encoder_resolution
+    u = trace.u_cmd
+    steps = np.nonzero((u[1:] != u[:-1]) & (u[1:] != 0.0))[0] + 1
+    delays = []
+    for k in steps:
+        direction = math.copysign(1.0, u[k])
+        moved = (trace.position[k:] - trace.position[k]) * direction > threshold
+        delays.append(float(trace.t[k + np.argmax(moved)] - trace.t[k]) if moved.any()
+                      else math.nan)
+    return delays
+
+
+def evaluate(trace, scenario):
+    """
+    Return the run's metrics as a flat dict (plus ``'plateaus'`` and ``'chirp'`` detail lists).
+
+    Summary keys: ``settling_time_max`` (s, nan if some plateau never settles),
+    ``overshoot_max_pct``, ``steady_rms_max`` / ``steady_bias_max_abs`` / ``oscillation_max`` (N),
+    ``frequency`` (Hz, of the worst-oscillating plateau), ``contact_losses``,
+    ``relief_fraction``, ``stabilizer_active_fraction``, ``max_abs_velocity`` (m/s),
+    ``max_force`` (N), ``first_overshoot_pct``.
+    """
+    out = {'name': scenario.name}
+    if scenario.command is not None:
+        delays = onset_delays(trace, scenario)
+        out['onset_delays'] = delays
+        out['onset_delay_max'] = max(delays) if delays else math.nan
+        out['max_abs_velocity'] = float(np.max(np.abs(trace.velocity)))
+        return out
+    active = trace.active
+    plateaus = plateau_metrics(trace, scenario)
+    if plateaus:
+        settle = [p.settling_time for p in plateaus]
+        worst = max(plateaus, key=lambda p: p.oscillation)
+        out.update(
+            settling_time_max=(math.nan if any(math.isnan(s) for s in settle) else max(settle)),
+            overshoot_max_pct=max(p.overshoot_pct for p in plateaus),
+            first_overshoot_pct=plateaus[0].overshoot_pct,
+            steady_rms_max=max(p.steady_rms for p in plateaus),
+            steady_bias_max_abs=max(abs(p.steady_bias) for p in plateaus),
+            oscillation_max=worst.oscillation,
+            frequency=worst.frequency)
+    out.update(
+        contact_losses=contact_losses(trace, scenario),
+        relief_fraction=float(np.mean(trace.at_relief[active])) if active.any() else 0.0,
+        stabilizer_active_fraction=(float(np.mean(trace.limited[active] != 0))
+                                    if active.any() else 0.0),
+        max_abs_velocity=float(np.max(np.abs(trace.velocity[active]))) if active.any() else 0.0,
+        max_force=float(np.max(trace.f[active])) if active.any() else 0.0)
+    chirp = chirp_cycles(trace, scenario)
+    if chirp:
+        out['chirp_gain_min'] = min(c['gain'] for c in chirp)
+        out['chirp_phase_min_deg'] = min(c['phase_deg'] for c in chirp)
+    out['plateaus'] = [asdict(p) for p in plateaus]
+    out['chirp'] = chirp
+    return out
