@@ -79,6 +79,7 @@ _MIN_VOLUME_FRACTION = 0.1  # V >= 0.1 V_0: guard against a chamber volume going
 _NEWTON_MAX_ITER = 20
 _NEWTON_TOL_P = 1.0  # Pa
 _NEWTON_TOL_V = 1.0e-7  # m/s
+_TIME_EPS = 1e-9  # s, switching instants closer than this are merged
 
 
 def _meta(description, unit, lo=None, hi=None):
@@ -114,12 +115,17 @@ class PlantParams:
     * ``load_check_cracking_pressure`` 0.03 MPa [assumption, 0.02-0.05 MPa of the design note].
     * ``makeup_conductance`` 4e-6 m^3/(s Pa): the make-ups pass 10 Q at 1 kPa below tank; the
       remaining tiny undershoot is projected away, so they act as ideal checks.
-    * spool 20 Hz, damping 0.7, no dead zone [assumption]; ``transport_delay`` 0.02 s so that the
-      spool lag plus the delay give the rig's ~0.03 s command-to-motion deadtime [paper Sec. 5.2].
+    * spool 20 Hz, damping 0.7, no dead zone [assumption]; ``transport_delay`` 0.025 s so that the
+      delay plus the spool lag and the pressure build-up give the rig's ~0.03 s from command to
+      motion (velocity past 10 % of the free speed) [paper Sec. 5.2].
     * ``flow_gain`` 0.5 with ``flow_gain_knee`` 1.0: a flow-gain deficit at small openings lowers
       the small-signal loop gain, as section 4 of the design note argues (g ~ 0.35-0.5).
-    * friction: Coulomb 50 N, Stribeck peak 80 N at 5 mm/s, smoothed within 1e-4 m/s
-      [assumption, design note section 2].
+    * friction: Coulomb 50 N smoothed within 1e-4 m/s [assumption, design note section 2]. The
+      Stribeck peak defaults to the Coulomb level (no hump): the design note's 80 N at 5 mm/s has
+      a negative slope of ~5e3 N s/m, steeper than ``B + B_r``, which makes the contact mode
+      (~700 rad/s) stick-slip; that limit cycle is only resolved with ``internal_step`` <= ~1e-4
+      s and is damped away by larger backward-Euler steps, so the result would depend on the
+      step. Set ``stribeck_friction=80`` (and a small step) to study it.
     * environment: rubber ``K_r = 5e5 N/m`` [paper], ``B_r = 500 N s/m`` (within the 300-1000 N s/m
       of the design note); steel ``1e6 N/m`` effective [design note], 500 N s/m [assumption].
     * end stops 1e8 N/m, 5e4 N s/m (about critical damping of 6 kg) [assumption].
@@ -164,10 +170,10 @@ class PlantParams:
     flow_gain: float = _param(0.5, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0)
     flow_gain_knee: float = _param(1.0, 'opening at which the flow gain reaches 1', '1',
                                    1e-3, 1.0)
-    transport_delay: float = _param(0.02, 'transport delay of the command inside the plant',
+    transport_delay: float = _param(0.025, 'transport delay of the command inside the plant',
                                     's', 0.0, 10.0)
     coulomb_friction: float = _param(50.0, 'Coulomb friction force', 'N', 0.0, 1e5)
-    stribeck_friction: float = _param(80.0, 'friction peak at zero velocity (Stribeck)', 'N',
+    stribeck_friction: float = _param(50.0, 'friction peak at zero velocity (Stribeck)', 'N',
                                       0.0, 1e5)
     stribeck_velocity: float = _param(5e-3, 'Stribeck velocity', 'm/s', 1e-6, 10.0)
     friction_smoothing_velocity: float = _param(1e-4, 'velocity scale of the smoothed sign',
@@ -383,7 +389,8 @@ class HydraulicPlant:
         """
         Apply the command ``u`` (clipped to [-1, 1]) as a zero-order hold for ``duration`` s.
 
-        The interval is split into ``ceil(duration / internal_step)`` equal backward-Euler steps.
+        The interval (split at the instants where earlier commands arrive through the transport
+        delay) is integrated by ``ceil(length / internal_step)`` equal backward-Euler steps.
         """
         if isinstance(u, bool) or not isinstance(u, (int, float, np.floating, np.integer)) \
                 or not math.isfinite(u):
@@ -395,26 +402,36 @@ class HydraulicPlant:
         duration = float(duration)
         if duration == 0.0:
             return
-        n = max(1, math.ceil(duration / self._h - 1e-9))
-        h = duration / n
         t0 = self._t
-        delay = self._delay
-        if delay > 0.0:
+        t1 = t0 + duration
+        if self._delay <= 0.0:
+            self._integrate(duration, u)
+        else:
+            # Transport delay: the command issued at t_i acts from t_i + delay. The interval is
+            # split exactly at those switching instants so the delay is not rounded to the step.
+            delay = self._delay
             hist = self._history
             hist.append((t0, u))
-        for k in range(1, n + 1):
-            t_new = t0 + k * h
-            if delay > 0.0:
-                # Command active at t_new - delay (backward Euler evaluates inputs at t_{k+1}).
-                s = t_new - delay
-                while len(hist) > 1 and hist[1][0] <= s + 1e-12:
+            cur = t0
+            while cur < t1 - _TIME_EPS:
+                while len(hist) > 1 and hist[1][0] + delay <= cur + _TIME_EPS:
                     hist.popleft()
-                cmd = hist[0][1]
-            else:
-                cmd = u
-            self._step(h, cmd)
+                end = t1
+                if len(hist) > 1:
+                    end = min(t1, hist[1][0] + delay)
+                if end - cur > _TIME_EPS:
+                    self._integrate(end - cur, hist[0][1])
+                cur = end
         self._t = t0 + duration
         self._draw_noise()
+
+    def _integrate(self, duration, cmd):
+        # ceil(duration / internal_step) equal backward-Euler steps with a constant command.
+        n = max(1, math.ceil(duration / self._h - 1e-9))
+        h = duration / n
+        step = self._step
+        for _ in range(n):
+            step(h, cmd)
 
     def measure(self):
         """Return the sensor values (gauge pressures with seeded noise, quantised encoder)."""
