@@ -61,9 +61,11 @@ def _table(plant, b_xs, deadtime, period):
         cond = analysis.stability_condition(**loop)
         m = analysis.margins(deadtime=deadtime, **loop)
         d = analysis.max_stable_delay_samples(T=period, **loop)
+        # d = -1: the sampled loop is unstable even without delay (crossover near pi / T).
+        samples, seconds = (f'{d:9d}', f'{d * period:9.3f}') if d >= 0 else ('unstable', '-')
         lines.append(f'{b_x:12.4g} {cond:10.3e} {m.delay_margin:10.4f} '
                      f'{m.phase_margin_deg:11.2f} {m.crossover_frequency:11.3f} '
-                     f'{d:9d} {d * period:9.3f} {m.min_delay_margin:10.4f}')
+                     f'{samples:>9} {seconds:>9} {m.min_delay_margin:10.4f}')
     return lines
 
 
