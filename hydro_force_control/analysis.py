@@ -518,8 +518,8 @@ def recommend(deadtime, phase_margin_deg, *, M, B, M_x, K_r, W_0, B_x=None, B_x_
     grid = np.geomspace(B_x_min, B_x_max, 271)
     hits = [i for i, b_x in enumerate(grid) if feasible(b_x)]
     if not hits:
-        raise ValueError(f'phase_margin_deg={phase_margin_deg!r} is not reachable at '
-                         f'deadtime={deadtime!r} with B_x <= {B_x_max!r}')
+        raise ValueError(f'phase_margin_deg {phase_margin_deg!r} is not reachable at '
+                         f'deadtime {deadtime!r} s with B_x <= {B_x_max!r} N s/m')
     hi = float(grid[hits[0]])
     if hits[0] > 0:
         lo = float(grid[hits[0] - 1])
