@@ -311,8 +311,10 @@ def test_step_refinement_changes_the_contact_force_trace_little(environment):
 
 
 def test_agrees_with_a_stiff_reference_solver():
-    # Smooth configuration: no transport delay (not an ODE), no friction, spool inside its limits.
-    params = PlantParams.preset('ideal', environment='rubber', transport_delay=0.0)
+    # Smooth configuration: no transport delay (not an ODE), no friction, spool inside its limits;
+    # entrained air on, so derivatives() and the stepper must agree on the air model.
+    params = PlantParams.preset('ideal', environment='rubber', transport_delay=0.0,
+                                air_fraction=0.005)
     segments = [(0.06, 0.1), (0.01, 0.1), (-0.005, 0.1)]
     ref_plant = HydraulicPlant(params)
     y = np.array(ref_plant.state())
@@ -400,3 +402,48 @@ def test_advance_runs_well_over_20x_real_time():
     print(f'advance(u, 0.01): {per_call * 1e3:.3f} ms, real-time factor {0.01 / per_call:.0f}x')
     assert per_call < 0.5e-3  # >= 20x real time
     assert plant.truth().contact_force == pytest.approx(500.0, abs=25.0)
+
+
+# --------------------------------------------------------------------------- physics checks
+@pytest.mark.parametrize('preset', ['paper_lab', 'ideal'])
+def test_closed_valve_stiffness_matches_eq7_with_entrained_air(preset):
+    """
+    With the spool closed, a small external force compresses the oil columns by g / W.
+
+    ``W = E(P_h) A_h^2 / V_h + E(P_r) A_r^2 / V_r`` (paper Sec. 2.3) with the isothermal
+    entrained-air modulus ``1/E = 1/E_oil + 1/E_hose + a0 p_atm / (P + p_atm)^2``.
+    """
+    params = PlantParams.preset(preset, environment='free', external_force=20.0,
+                                coulomb_friction=0.0, stribeck_friction=0.0, viscosity=3000.0)
+    plant = HydraulicPlant(params)
+    p_init = plant.truth().position
+    ph, pr = params.initial_head_pressure, params.initial_head_pressure * TABLE1.A_h / TABLE1.A_r
+
+    def modulus(p):
+        return 1.0 / (1.0 / params.oil_bulk_modulus + 1.0 / params.hose_bulk_modulus
+                      + params.air_fraction * 101325.0 / (p + 101325.0) ** 2)
+
+    v_h = params.head_dead_volume + TABLE1.A_h * p_init
+    v_r = params.rod_dead_volume + TABLE1.A_r * (params.stroke - p_init)
+    w = modulus(ph) * TABLE1.A_h ** 2 / v_h + modulus(pr) * TABLE1.A_r ** 2 / v_r
+    plant.advance(0.0, 1.0)
+    t = plant.truth()
+    assert t.position - p_init == pytest.approx(20.0 / w, rel=0.03)
+    assert t.hydraulic_force == pytest.approx(-20.0, abs=0.05)
+
+
+def test_flow_gain_and_dead_zone_scale_small_openings():
+    # Main piece of Lambda is linear in the opening (design note 9): v = c a sqrt(...).
+    def speed(**kw):
+        params = PlantParams.preset('ideal', environment='free', transport_delay=0.0,
+                                    initial_position=0.05, **kw)
+        plant = HydraulicPlant(params)
+        plant.advance(0.02, 0.4)
+        return plant.truth().velocity
+
+    nominal = speed()
+    g = 0.5
+    # Effective opening u (g + (1 - g) u / knee) with knee = 1.
+    assert speed(flow_gain=g) == pytest.approx(nominal * (g + (1 - g) * 0.02), rel=0.01)
+    # A dead zone wider than the command blocks the flow.
+    assert abs(speed(spool_dead_zone=0.03)) < 1e-6
