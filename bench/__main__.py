@@ -1,0 +1,30 @@
+"""
+Run every benchmark module ``bench/bench_*.py`` (``make bench``); each prints its figures.
+
+Benchmarks measure and print; they do not assert, so a noisy machine cannot make them flake.
+``python -m bench core plant`` runs only the named modules.
+"""
+
+import importlib
+from pathlib import Path
+import sys
+
+
+def main(argv=None):
+    """Import and run ``bench_<name>.main()`` for each selected benchmark module."""
+    argv = sys.argv[1:] if argv is None else argv
+    names = sorted(p.stem[len('bench_'):] for p in Path(__file__).parent.glob('bench_*.py'))
+    selected = argv or names
+    for name in selected:
+        if name not in names:
+            print(f'bench: unknown benchmark {name!r}; choose from {", ".join(names)}',
+                  file=sys.stderr)
+            return 2
+    for name in selected:
+        print(f'\n=== bench_{name} ===', flush=True)
+        importlib.import_module(f'bench.bench_{name}').main()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
