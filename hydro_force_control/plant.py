@@ -288,7 +288,10 @@ class Truth(NamedTuple):
     Ground truth for analysis (SI units, gauge pressures).
 
     ``contact_force`` is the (non-negative) force the environment pushes the rod back with;
-    ``at_relief`` is true when a port relief is open or the force is at a relief limit.
+    ``in_contact`` is geometric (``position > contact_position`` and an environment present), so
+    it can be true with zero force while the block lets go faster than it recovers; ``spool`` is
+    the spool position (opening ratio before dead zone and flow gain); ``at_relief`` is true when
+    a port relief is open or the force is at a relief limit.
     """
 
     t: float
