@@ -21,7 +21,8 @@ from pathlib import Path
 import re
 from typing import Optional, Tuple
 
-from hydro_force_control.controller import ControllerParams, ForceController
+from hydro_force_control.algorithms import make_controller
+from hydro_force_control.controller import ControllerParams
 from hydro_force_control.deadtime import delay_samples, DelayLine
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.plant import HydraulicPlant, PlantParams
@@ -159,6 +160,8 @@ class Scenario:
     pressures); it defaults to Table 1 and may differ from ``plant.actuator`` on purpose.
     ``command``, if set, replaces the controller by an open-loop valve command profile
     ``u(t)`` (clipped to [-1, 1]), as in the paper's deadtime experiment (Sec. 5.2, E0).
+    ``algorithm`` names the controller (``algorithms.ALGORITHMS``: 'paper' is eq. 13/36) and
+    ``algorithm_options`` its own tuning values as (name, value) pairs.
     """
 
     controller: ControllerParams = field(default_factory=ControllerParams)
@@ -172,6 +175,8 @@ class Scenario:
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
     name: str = 'scenario'
     command: Optional[TargetProfile] = None
+    algorithm: str = 'paper'
+    algorithm_options: Tuple[Tuple[str, float], ...] = ()
 
     def __post_init__(self):
         for name in ('deadtime', 'start_time', 'duration'):
@@ -181,6 +186,8 @@ class Scenario:
         if self.duration <= 0.0:
             raise ValueError(f'duration must be > 0 s, got {self.duration!r}')
         delay_samples(self.deadtime, self.controller.period)
+        make_controller(self.algorithm, self.controller, QuasiStaticModel(self.actuator),
+                        dict(self.algorithm_options))
 
     @property
     def steps(self):
@@ -195,13 +202,14 @@ class Scenario:
         Keys: ``name``, ``deadtime``, ``start_time``, ``duration``, ``controller`` (fields of
         ``ControllerParams``), ``plant`` (``preset``, ``environment`` and fields of
         ``PlantParams``, with ``actuator`` for its circuit), ``actuator`` (the controller's
-        model), ``target`` (``steps`` or ``chirp``) and ``command`` (an open-loop valve profile
-        in the same form, instead of the controller). Unknown keys are errors.
+        model), ``target`` (``steps`` or ``chirp``), ``command`` (an open-loop valve profile
+        in the same form, instead of the controller) and ``algorithm`` (a name, or a mapping
+        with ``name`` and the algorithm's options). Unknown keys are errors.
         """
         if not isinstance(spec, dict):
             raise ValueError(f'a scenario must be a mapping, got {type(spec).__name__}')
         base = base if base is not None else cls()
-        known = {f.name for f in fields(cls)}
+        known = {f.name for f in fields(cls)} - {'algorithm_options'}  # via 'algorithm'
         unknown = sorted(set(spec) - known)
         if unknown:
             raise ValueError(f'unknown scenario keys {unknown}; known: {sorted(known)}')
@@ -218,6 +226,15 @@ class Scenario:
             changes['plant'] = _plant_from_dict(base.plant, spec['plant'])
         if 'target' in spec:
             changes['target'] = TargetProfile.from_dict(spec['target'])
+        if 'algorithm' in spec:
+            algo = spec['algorithm']
+            if isinstance(algo, str):
+                algo = {'name': algo}
+            if not isinstance(algo, dict) or 'name' not in algo:
+                raise ValueError(f'algorithm must be a name or a mapping with a name, got {algo!r}')
+            algo = dict(algo)
+            changes['algorithm'] = str(algo.pop('name'))
+            changes['algorithm_options'] = tuple(sorted(algo.items()))
         if 'command' in spec:
             changes['command'] = (None if spec['command'] is None
                                   else TargetProfile.from_dict(spec['command']))
@@ -378,7 +395,9 @@ def simulate(scenario, progress=None):
     T = ctrl_params.period
     n = scenario.steps
     plant = HydraulicPlant(scenario.plant)
-    controller = ForceController(ctrl_params, QuasiStaticModel(scenario.actuator))
+    controller = make_controller(scenario.algorithm, ctrl_params,
+                                 QuasiStaticModel(scenario.actuator),
+                                 dict(scenario.algorithm_options))
     delay = DelayLine(delay_samples(scenario.deadtime, T))
     velocity_estimator = VelocityEstimator(T)
     target = scenario.target
