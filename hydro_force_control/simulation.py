@@ -231,7 +231,8 @@ class Scenario:
             if isinstance(algo, str):
                 algo = {'name': algo}
             if not isinstance(algo, dict) or 'name' not in algo:
-                raise ValueError(f'algorithm must be a name or a mapping with a name, got {algo!r}')
+                raise ValueError(
+                    f'algorithm must be a name or a mapping with a name, got {algo!r}')
             algo = dict(algo)
             changes['algorithm'] = str(algo.pop('name'))
             changes['algorithm_options'] = tuple(sorted(algo.items()))
