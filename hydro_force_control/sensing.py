@@ -26,6 +26,16 @@ def absolute_to_gauge(p_absolute):
     return p_absolute - ATMOSPHERIC_PRESSURE
 
 
+def through_fluid_pressure(p_gauge):
+    """
+    Return ``p_gauge`` (Pa) as a subscriber sees it after the absolute FluidPressure round trip.
+
+    ``(p + 101325) - 101325`` differs from ``p`` in the last bits; an offline loop that calls
+    this reproduces the ROS controller node's force bit for bit.
+    """
+    return absolute_to_gauge(gauge_to_absolute(p_gauge))
+
+
 def force_from_pressures(p_head_gauge, p_rod_gauge, actuator_params):
     """
     Return the actuator force ``f = A_h p_h - A_r p_r`` (N) from gauge pressures (Pa).
