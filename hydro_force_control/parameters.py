@@ -180,6 +180,8 @@ PLANT_WIRING = [
            'with the held one (reported)', 's', 0.0, 60.0, lo_open=True),
     wiring('lockstep_duration', 0.0, 'Sim time after which lockstep stops stepping '
            '(0: never)', 's', 0.0, INF, read_only=True),
+    wiring('lockstep_autostart', True, 'Start stepping once the peers match (false: wait for '
+           'the ~/start service, so a recorder can subscribe first)', read_only=True),
     wiring('lockstep_start_delay', 1.0, 'Wall time to wait after all peers are matched before '
            'the first step (DDS discovery settling)', 's', 0.0, 60.0, read_only=True),
     wiring('diagnostics_period', 1.0, 'Period of the /diagnostics report', 's', 0.0, 60.0,

@@ -1,0 +1,8 @@
+# Deadtime relay: the paper's 0.3 s software deadtime (Sec. 5.2).
+deadtime_relay:
+  ros__parameters:
+    deadtime: 0.3
+    max_queue_length: 10000
+    lockstep: false
+    period: 0.01
+    diagnostics_period: 1.0
