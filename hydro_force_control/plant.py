@@ -102,8 +102,10 @@ class PlantParams:
     * ``mass`` 6 kg: rod plus weight [paper Sec. 5.1].
     * ``viscosity`` 200 N s/m: the viscous part of the friction of design note section 2
       [assumption].
-    * ``stroke`` 0.20 m, ``contact_position`` 0.10 m, ``initial_position`` 0.098 m (2 mm short of
-      the block, so a controller first has to approach) [assumption].
+    * ``stroke`` 0.20 m, ``contact_position`` 0.10 m, ``initial_position`` 0.0998 m: 0.2 mm short
+      of the block, so the controller has a first impact to make, as in the paper's runs where the
+      rod rests against the steel plate on the rubber [calibration]. (2 mm, the first guess, made
+      the approach take seconds at the low flow gain below.)
     * ``head_dead_volume``, ``rod_dead_volume``, ``pump_line_volume`` 1e-4 m^3 [assumption,
       design note section 3].
     * ``oil_bulk_modulus`` 1.6 GPa, ``hose_bulk_modulus`` 0.7 GPa, ``air_fraction`` 0.5 %
@@ -115,17 +117,25 @@ class PlantParams:
     * ``load_check_cracking_pressure`` 0.03 MPa [assumption, 0.02-0.05 MPa of the design note].
     * ``makeup_conductance`` 4e-6 m^3/(s Pa): the make-ups pass 10 Q at 1 kPa below tank; the
       remaining tiny undershoot is projected away, so they act as ideal checks.
-    * spool 20 Hz, damping 0.7, no dead zone [assumption]; ``transport_delay`` 0.025 s so that the
+    * spool 20 Hz, damping 0.7, no dead zone [assumption]; ``transport_delay`` 0.02 s so that the
       delay plus the spool lag and the pressure build-up give the rig's ~0.03 s from command to
-      motion (velocity past 10 % of the free speed) [paper Sec. 5.2].
-    * ``flow_gain`` 0.5 with ``flow_gain_knee`` 1.0: a flow-gain deficit at small openings lowers
-      the small-signal loop gain, as section 4 of the design note argues (g ~ 0.35-0.5).
-    * friction: Coulomb 50 N smoothed within 1e-4 m/s [assumption, design note section 2]. The
-      Stribeck peak defaults to the Coulomb level (no hump): the design note's 80 N at 5 mm/s has
-      a negative slope of ~5e3 N s/m, steeper than ``B + B_r``, which makes the contact mode
-      (~700 rad/s) stick-slip; that limit cycle is only resolved with ``internal_step`` <= ~1e-4
-      s and is damped away by larger backward-Euler steps, so the result would depend on the
-      step. Set ``stribeck_friction=80`` (and a small step) to study it.
+      motion (E0: 30 ms in both directions) [paper Sec. 5.2, calibration].
+    * ``flow_gain`` 0.3 with ``flow_gain_knee`` 1.0 [calibration]: a flow-gain deficit at small
+      openings lowers the small-signal loop gain, as section 4 of the design note argues. The
+      note suggests g ~ 0.35-0.5 from a reduced model; this plant has more lag (spool, transport
+      delay, air) and needs 0.3 for Experiment I to converge on steel as well as rubber. Higher
+      g (0.5) gives E5(b) a higher gain (0.85 at 0.125 Hz instead of 0.55) but doubles the
+      first-impact overshoot of E3 and makes E1 on steel ring (53 % overshoot).
+    * friction: Coulomb 50 N [assumption, design note section 2] with its sign smoothed over
+      2 mm/s [calibration]. Seals show pre-sliding (a stiff, damped regime) below a few mm/s;
+      with a sharp sign (1e-4 m/s, the first guess) the rod sticks, the loop then sees the oil
+      stiffness W instead of the series of W and K_r, and Experiment I limit-cycles at ~8 Hz,
+      unlike the paper's rig. The Stribeck peak defaults to the Coulomb level (no hump): the
+      design note's 80 N at 5 mm/s has a negative slope of ~5e3 N s/m, steeper than
+      ``B + B_r``, which makes the contact mode (~700 rad/s) stick-slip; that limit cycle is only
+      resolved with ``internal_step`` <= ~1e-4 s and is damped away by larger backward-Euler
+      steps, so the result would depend on the step. Set ``stribeck_friction=80`` (and a small
+      step) to study it.
     * environment: rubber ``K_r = 5e5 N/m`` [paper], ``B_r = 500 N s/m`` (within the 300-1000 N s/m
       of the design note); steel ``1e6 N/m`` effective [design note], 500 N s/m [assumption].
     * end stops 1e8 N/m, 5e4 N s/m (about critical damping of 6 kg) [assumption].
@@ -142,7 +152,7 @@ class PlantParams:
     stroke: float = _param(0.20, 'cylinder stroke (p in [0, stroke])', 'm', 1e-3, 10.0)
     contact_position: float = _param(0.10, 'rod position where the environment starts', 'm',
                                      0.0, 10.0)
-    initial_position: float = _param(0.098, 'rod position at t = 0 and after reset()', 'm',
+    initial_position: float = _param(0.0998, 'rod position at t = 0 and after reset()', 'm',
                                      0.0, 10.0)
     head_dead_volume: float = _param(1e-4, 'head chamber volume at p = 0 (V_h0)', 'm^3',
                                      1e-7, 1.0)
@@ -167,16 +177,16 @@ class PlantParams:
     spool_damping: float = _param(0.7, 'damping ratio of the spool lag', '1', 0.0, 10.0)
     spool_dead_zone: float = _param(0.0, 'spool dead zone as a fraction of full opening', '1',
                                     0.0, 0.5)
-    flow_gain: float = _param(0.5, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0)
+    flow_gain: float = _param(0.3, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0)
     flow_gain_knee: float = _param(1.0, 'opening at which the flow gain reaches 1', '1',
                                    1e-3, 1.0)
-    transport_delay: float = _param(0.025, 'transport delay of the command inside the plant',
+    transport_delay: float = _param(0.02, 'transport delay of the command inside the plant',
                                     's', 0.0, 10.0)
     coulomb_friction: float = _param(50.0, 'Coulomb friction force', 'N', 0.0, 1e5)
     stribeck_friction: float = _param(50.0, 'friction peak at zero velocity (Stribeck)', 'N',
                                       0.0, 1e5)
     stribeck_velocity: float = _param(5e-3, 'Stribeck velocity', 'm/s', 1e-6, 10.0)
-    friction_smoothing_velocity: float = _param(1e-4, 'velocity scale of the smoothed sign',
+    friction_smoothing_velocity: float = _param(2e-3, 'velocity scale of the smoothed sign',
                                                 'm/s', 1e-8, 1.0)
     environment: str = _param('rubber', "environment kind: 'free', 'rubber' or 'steel'", '')
     environment_stiffness: float = _param(5e5, 'contact stiffness K_r', 'N/m', 0.0, 1e10)
@@ -244,7 +254,7 @@ class PlantParams:
     @classmethod
     def preset(cls, name, environment='rubber', **overrides):
         """
-        Return a preset: ``'paper_lab'`` (first calibration guess) or ``'ideal'`` (stress case).
+        Return a preset: ``'paper_lab'`` (calibrated to E0-E5) or ``'ideal'`` (stress case).
 
         ``environment`` is ``'free'``, ``'rubber'`` or ``'steel'`` and sets the contact stiffness
         and damping; ``overrides`` replace any other field.

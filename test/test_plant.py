@@ -163,7 +163,8 @@ def test_encoder_is_quantised_to_5_um():
         m, t = plant.measure(), plant.truth()
         counts = m.position / res
         assert counts == pytest.approx(round(counts), abs=1e-6)
-        assert 0.0 <= t.position - m.position < res * (1 + 1e-6)
+        # count * res may exceed p by one ulp when p sits exactly on a count (1e-12 m).
+        assert -1e-12 <= t.position - m.position < res * (1 + 1e-6)
         seen.add(round(counts))
     assert len(seen) > 5  # it did move through several counts
 
