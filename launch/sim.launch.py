@@ -1,0 +1,31 @@
+"""
+Launch the simulation graph (controller, deadtime relay, plant) on ROS 2 Jazzy.
+
+Built from the same node table as the ``bringup`` tool (``hydro_force_control.nodegraph``)::
+
+    ros2 launch hydro_force_control sim.launch.py deadtime:=0.3 environment:=steel
+    ros2 launch hydro_force_control sim.launch.py lockstep:=true
+"""
+
+from hydro_force_control.nodegraph import (LAUNCH_ARGUMENTS, NODES, PACKAGE,
+                                           parameter_overrides, params_file)
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _nodes(context):
+    arguments = {name: LaunchConfiguration(name).perform(context) for name in LAUNCH_ARGUMENTS}
+    return [Node(package=PACKAGE, executable=entry.executable, name=entry.name, output='screen',
+                 parameters=[params_file(entry, arguments),
+                             parameter_overrides(entry, arguments)])
+            for entry in NODES]
+
+
+def generate_launch_description():
+    """Return the launch description: one argument per nodegraph.LAUNCH_ARGUMENTS entry."""
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=text)
+         for name, (default, text) in LAUNCH_ARGUMENTS.items()]
+        + [OpaqueFunction(function=_nodes)])
