@@ -274,6 +274,10 @@ def plot_experiment(experiment, results, path):
 # ---------------------------------------------------------------- command line
 def main(argv=None):
     """Run the selected experiments; return 0, or 2 with a one-line error on bad input."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['compare']:
+        from hydro_force_control import compare
+        return compare.main(argv[1:])
     parser = argparse.ArgumentParser(
         prog='experiments', description='Run the paper experiments E0-E5 in simulation.')
     parser.add_argument('ids', nargs='*', default=['all'],

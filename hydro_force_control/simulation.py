@@ -419,7 +419,10 @@ def simulate(scenario, progress=None):
         elif k >= start_k:
             if k == start_k:
                 controller.reset()
-            u_cmd = controller.step(f, f_d, v)
+            if getattr(controller, 'uses_position', False):
+                u_cmd = controller.step(f, f_d, v, meas.position)
+            else:
+                u_cmd = controller.step(f, f_d, v)
             s = controller.state
             v_x_raw, v_x, V_RE, V_D, limited = s.v_x_raw, s.v_x, s.V_RE, s.V_D, s.limited
         else:
