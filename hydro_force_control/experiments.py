@@ -10,7 +10,7 @@ figures: force and target, position, proxy velocity before/after the stabilizer,
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 import os
 from pathlib import Path
@@ -19,6 +19,7 @@ import time
 from typing import Tuple
 
 from hydro_force_control.metrics import evaluate
+from hydro_force_control.plant import PlantParams
 from hydro_force_control.simulation import load_yaml, Scenario, SCENARIO_DIR, simulate
 
 EXPERIMENT_IDS = ('E0', 'E1', 'E2', 'E3', 'E4', 'E5')
@@ -67,6 +68,14 @@ def load_experiment(path):
     return Experiment(id=str(spec.get('experiment', Path(path).stem)),
                       title=str(spec.get('title', '')), paper=str(spec.get('paper', '')),
                       runs=tuple(scenarios))
+
+
+def with_plant_preset(experiment, preset):
+    """Return ``experiment`` with every run's plant replaced by ``preset`` (same environment)."""
+    runs = tuple((label, replace(s, plant=PlantParams.preset(preset,
+                                                             environment=s.plant.environment)))
+                 for label, s in experiment.runs)
+    return replace(experiment, title=f'{experiment.title} [{preset} plant]', runs=runs)
 
 
 def experiment_path(exp_id):
@@ -286,6 +295,9 @@ def main(argv=None):
     parser.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1),
                         help='worker processes (default: up to 2)')
     parser.add_argument('--csv', action='store_true', help='also write one CSV trace per run')
+    parser.add_argument('--preset', default=None,
+                        help='run every experiment on this plant preset instead of the files\' '
+                             '(e.g. ideal); the environment of each run is kept')
     args = parser.parse_args(argv)
     ids = list(EXPERIMENT_IDS) if 'all' in args.ids else args.ids
     try:
@@ -296,6 +308,8 @@ def main(argv=None):
         if args.jobs < 1:
             raise ValueError(f'--jobs must be >= 1, got {args.jobs}')
         experiments = [load_experiment(experiment_path(i)) for i in ids]
+        if args.preset is not None:
+            experiments = [with_plant_preset(e, args.preset) for e in experiments]
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError) as exc:

@@ -9,7 +9,7 @@ repeated loss of contact, "converges" is settling into the 5 % band and staying 
 import math
 
 from hydro_force_control.experiments import (
-    experiment_path, load_experiment, main, run_experiment)
+    experiment_path, load_experiment, main, run_experiment, with_plant_preset)
 import numpy as np
 import pytest
 
@@ -199,3 +199,14 @@ def test_experiments_command_rejects_unknown_ids(tmp_path, capsys):
     assert main(['E9', '--out', str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count('\n') == 1 and "unknown experiment 'E9'" in err
+
+
+def test_ideal_plant_limit_cycles_in_e1_where_paper_lab_converges(runs):
+    # Design note section 4: the model-matched plant is harsher than the rig; with B_x = 1e4
+    # and the rig's 0.03 s deadtime the linear loop is past its delay margin (~0.035 s).
+    ideal = with_plant_preset(load_experiment(experiment_path('E1')), 'ideal')
+    results = {r.label: r for r in run_experiment(ideal, jobs=2)}
+    for env in ('rubber', 'steel'):
+        assert results[env].metrics['oscillation_max'] > 100.0, env
+        assert runs('E1')[env].metrics['oscillation_max'] < 15.0, env
+    assert results['steel'].metrics['contact_losses'] >= 3
