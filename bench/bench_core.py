@@ -8,11 +8,10 @@ CPython (the 10 ms control period must not spend more than 0.1 % in the controll
 import math
 import platform
 
+from bench.timing import per_call_times, summary, timer_overhead_us
 from hydro_force_control.controller import ControllerParams, ForceController
 from hydro_force_control.hydraulics import QuasiStaticModel
 import numpy as np
-
-from bench.timing import per_call_times, summary, timer_overhead_us
 
 N = 200000
 

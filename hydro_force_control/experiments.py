@@ -296,8 +296,8 @@ def main(argv=None):
                         help='worker processes (default: up to 2)')
     parser.add_argument('--csv', action='store_true', help='also write one CSV trace per run')
     parser.add_argument('--preset', default=None,
-                        help='run every experiment on this plant preset instead of the files\' '
-                             '(e.g. ideal); the environment of each run is kept')
+                        help='run every experiment on this plant preset instead of the one in '
+                             'the files (e.g. ideal); the environment of each run is kept')
     args = parser.parse_args(argv)
     ids = list(EXPERIMENT_IDS) if 'all' in args.ids else args.ids
     try:
