@@ -11,7 +11,7 @@ import sys
 
 
 def main(argv=None):
-    """Run the ``main()`` of each selected benchmark module."""
+    """Run each selected benchmark module (its main function)."""
     argv = sys.argv[1:] if argv is None else argv
     names = sorted(p.stem[len('bench_'):] for p in Path(__file__).parent.glob('bench_*.py'))
     selected = argv or names
