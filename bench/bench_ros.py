@@ -129,6 +129,7 @@ def bench_controller(executor, io):
         _spin(executor, 2.0, 0.01, io.sensors)
         io.states.clear()
         cpu0, wall0 = _cpu_seconds(proc.pid), time.perf_counter()
+
         def feed():
             io.sensors()
             io.pub_target.publish(io.Float64(data=500.0))
