@@ -130,26 +130,40 @@ class SmithPredictorProxy:
         u_k      = Theta_s(v_x,k, f_k)                                       (13b)
 
     Tuning rule: ``K_s = K^_r`` (``estimated_stiffness``), ``window = T^_d``
-    (``estimated_deadtime``, the same window as eq. 36a), and the paper's ``M_x``, ``B_x`` (the
-    delay-free loop of Sec. 3). The rig's own ~0.03 s stays unpredicted, as for eq. (36). The
+    (``estimated_deadtime``, the same window as eq. 36a). The rig's own ~0.03 s stays
+    unpredicted, as for eq. (36), so ``B_x`` is the proxy-large-``B_x`` rule for that remainder:
+    the smallest ``B_x`` with ``phase_margin_deg`` (45) at ``rig_deadtime`` on eq. (25) with
+    ``K_r = K^_r`` (1.7e4 N s/m on rubber, 3.3e4 on steel), never below the scenario's
+    ``proxy_viscosity``. With the paper's 1e4 the predicted loop crosses over at
+    ``K_s / B_x`` = 50-100 rad/s, where the unpredicted 0.03 s alone costs 90-170 deg. The
     prediction ignores the oil compliance (``K_eff < K_r``) and the valve's flow-gain error, so
-    it over-predicts slightly; a wrong ``window`` leaves part of the delay in the loop
-    (underestimate) or a phantom one (overestimate). Options: ``prediction_stiffness`` (``K_s``,
-    N/m), ``window`` (s), ``proxy_viscosity`` (N s/m).
+    it over-predicts; a wrong ``window`` leaves part of the delay in the loop (underestimate)
+    or a phantom one (overestimate). Options: ``prediction_stiffness`` (``K_s``, N/m),
+    ``window`` (s), ``proxy_viscosity`` (N s/m, skips the rule), ``phase_margin_deg``,
+    ``rig_deadtime`` (s), ``hydraulic_stiffness`` (``W_0``, N/m).
     """
 
-    OPTIONS = ('prediction_stiffness', 'window', 'proxy_viscosity')
+    OPTIONS = ('prediction_stiffness', 'window', 'proxy_viscosity', 'phase_margin_deg',
+               'rig_deadtime', 'hydraulic_stiffness')
 
     def __init__(self, params, model=None, prediction_stiffness=None, window=None,
-                 proxy_viscosity=None):
+                 proxy_viscosity=None, phase_margin_deg=DEFAULT_PHASE_MARGIN_DEG,
+                 rig_deadtime=RIG_DEADTIME, hydraulic_stiffness=PAPER_RIG['W_0']):
         self.params = params
         self.model = model if model is not None else QuasiStaticModel()
         self._k_s = (params.estimated_stiffness if prediction_stiffness is None
                      else _option('prediction_stiffness', prediction_stiffness))
         self._window = (params.estimated_deadtime if window is None
                         else _option('window', window, positive=False, upper=10.0))
-        self._b_x = (params.proxy_viscosity if proxy_viscosity is None
-                     else _option('proxy_viscosity', proxy_viscosity))
+        pm = _option('phase_margin_deg', phase_margin_deg, upper=179.0)
+        rig = _option('rig_deadtime', rig_deadtime, positive=False, upper=10.0)
+        w0 = _option('hydraulic_stiffness', hydraulic_stiffness)
+        if proxy_viscosity is None:
+            self._b_x = max(params.proxy_viscosity, _recommended_bx(
+                rig, pm, params.estimated_mass, PAPER_RIG['B'], params.proxy_mass, self._k_s,
+                w0))
+        else:
+            self._b_x = _option('proxy_viscosity', proxy_viscosity)
         self._n = energy_window_length(self._window, params.period)
         self._den = params.proxy_mass + self._b_x * params.period
         self._in_flight = deque(maxlen=max(self._n, 1))

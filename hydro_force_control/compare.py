@@ -181,8 +181,9 @@ def extra_metrics(case, result):
     """
     Return metrics the comparison adds to ``metrics.evaluate``.
 
-    ``first_contact`` (s after the start, nan without contact); ``tracking_rms`` (N): RMS of
-    ``f - f_d`` from the first target change on (the chirp's score).
+    ``first_contact`` (s after the start, nan without contact); ``plateaus_settled``
+    ('settled/total'); ``tracking_rms`` (N): RMS of ``f - f_d`` while the controller runs (from
+    the chirp's start for a chirp: the chirp's score).
     """
     tr, sc = result.trace, result.scenario
     active = tr.active
@@ -193,7 +194,10 @@ def extra_metrics(case, result):
     else:
         mask = active
     err = tr.f[mask] - tr.f_d[mask]
+    plateaus = result.metrics.get('plateaus') or []
+    settled = sum(1 for p in plateaus if math.isfinite(p['settling_time']))
     return {'first_contact': first,
+            'plateaus_settled': f'{settled}/{len(plateaus)}' if plateaus else None,
             'tracking_rms': float(np.sqrt(np.mean(err ** 2))) if len(err) else math.nan}
 
 
@@ -293,6 +297,7 @@ def _num(value, fmt='{:.1f}', nan='-'):
 
 STEP_COLUMNS = (
     ('settling_time_max', 'settle max (s)', '{:.2f}', 'never'),
+    ('plateaus_settled', 'plateaus settled', '{}', '-'),
     ('overshoot_max_pct', 'overshoot max (%)', '{:.0f}', '-'),
     ('steady_rms_max', 'steady RMS max (N)', '{:.1f}', '-'),
     ('steady_bias_max_abs', '|bias| max (N)', '{:.1f}', '-'),
@@ -319,7 +324,7 @@ def case_table(runs):
 
 
 def sweep_table(results, group, env):
-    """Return a markdown table, controllers x ratios, of RMS / oscillation / settle / losses."""
+    """Return a markdown table, controllers x ratios, of RMS / oscillation / settled / losses."""
     runs = [(c, r) for c, r in results.values() if c.group == group and c.case == env]
     ratios = sorted({c.ratio for c, _ in runs})
     controllers = list(dict.fromkeys(c.controller for c, _ in runs))
@@ -331,8 +336,7 @@ def sweep_table(results, group, env):
         for x in ratios:
             m = next(r.metrics for c, r in runs if c.controller == ctrl and c.ratio == x)
             cells.append(f"{_num(m['steady_rms_max'])} / {_num(m['oscillation_max'])} / "
-                         f"{_num(m['settling_time_max'], '{:.2f}', 'never')} / "
-                         f"{m['contact_losses']}")
+                         f"{m['plateaus_settled'] or '-'} / {m['contact_losses']}")
         lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 
@@ -420,7 +424,8 @@ def write_report(out_dir, config, results, wall_time, plots):
     for group in ('deadtime_sweep', 'stiffness_sweep'):
         envs = list(dict.fromkeys(c[1] for c in ids if c[0] == group))
         lines += [f'## {GROUP_TITLES[group]}', '',
-                  'Cells: steady RMS max (N) / oscillation (N) / settle max (s) / contact losses.',
+                  'Cells: steady RMS max (N) / oscillation (N) / plateaus settled / contact '
+                  'losses.',
                   '']
         for env in envs:
             lines += [f'### {env}', '', sweep_table(results, group, env), '']
@@ -490,6 +495,13 @@ def plot_e3(results, path):
     plt.close(fig)
 
 
+def _fraction(text):
+    if not text:
+        return math.nan
+    a, b = text.split('/')
+    return int(a) / int(b)
+
+
 def plot_sweep(results, group, path):
     """Metrics against the swept ratio, one line per controller, one column per environment."""
     plt = _pyplot()
@@ -498,7 +510,7 @@ def plot_sweep(results, group, path):
     controllers = list(dict.fromkeys(c.controller for c, _ in runs))
     panels = (('steady_rms_max', 'steady RMS max (N)', True),
               ('oscillation_max', 'oscillation (N)', True),
-              ('settling_time_max', 'settle max (s), top = never', False),
+              ('settled_fraction', 'fraction of plateaus settled', False),
               ('contact_losses', 'contact losses', False))
     fig, axes = plt.subplots(len(panels), len(envs), figsize=(5.0 * len(envs) + 1, 9.0),
                              squeeze=False, sharex=True)
@@ -509,8 +521,8 @@ def plot_sweep(results, group, path):
             x = [p[0] for p in pts]
             for row, (key, label, log) in enumerate(panels):
                 y = [p[1].get(key, math.nan) for p in pts]
-                if key == 'settling_time_max':
-                    y = [5.0 if v is None or not math.isfinite(v) else v for v in y]
+                if key == 'settled_fraction':
+                    y = [_fraction(p[1].get('plateaus_settled')) for p in pts]
                 axes[row, col].plot(x, y, 'o-', ms=3, lw=1, label=ctrl)
                 axes[row, col].set_ylabel(label, fontsize=8)
                 if log:
