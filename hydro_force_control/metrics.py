@@ -39,7 +39,9 @@ def _plateaus(trace, scenario):
     target = scenario.target
     start = scenario.start_time
     t_end = trace.t[-1] + scenario.controller.period
-    edges = [t for t in target.times if t > start] if target.kind == 'steps' else []
+    # Target changes after the run's end (a shortened scenario) do not make plateaus.
+    edges = ([t for t in target.times if start < t < t_end] if target.kind == 'steps'
+             else [])
     bounds = [start] + edges + [t_end]
     return [(a, b) for a, b in zip(bounds, bounds[1:]) if b - a > 1e-9]
 

@@ -26,7 +26,8 @@ from hydro_force_control.controller import ControllerParams
 from hydro_force_control.deadtime import delay_samples, DelayLine
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.plant import HydraulicPlant, PlantParams
-from hydro_force_control.sensing import force_from_pressures, VelocityEstimator
+from hydro_force_control.sensing import (
+    force_from_pressures, through_fluid_pressure, VelocityEstimator)
 import numpy as np
 import yaml
 
@@ -409,7 +410,10 @@ def simulate(scenario, progress=None):
     for k in range(n):
         t = k * T
         meas = plant.measure()
-        f = force_from_pressures(meas.head_pressure, meas.rod_pressure, actuator)
+        # The pressures take the same absolute-Pa round trip as over FluidPressure, so a
+        # lockstep ROS run of the controller node computes the very same f, bit for bit.
+        f = force_from_pressures(through_fluid_pressure(meas.head_pressure),
+                                 through_fluid_pressure(meas.rod_pressure), actuator)
         v = velocity_estimator.update(meas.position, t)
         f_d = target(t)
         if command is not None:

@@ -128,3 +128,11 @@ def test_evaluate_summarises_plateaus_and_run_fractions():
     assert m['max_abs_velocity'] == pytest.approx(0.02)
     assert m['steady_rms_max'] == 0.0 and m['settling_time_max'] == 0.0
     assert len(m['plateaus']) == 2
+
+
+def test_target_changes_after_the_end_of_a_shortened_run_make_no_plateau():
+    s = step_scenario(levels=(200.0, 700.0, 200.0), times=(2.0, 7.0, 12.0), duration=4.0)
+    t = np.arange(200, 400) * T
+    m = evaluate(make_trace(t, np.full_like(t, 200.0), np.full_like(t, 200.0)), s)
+    assert len(m['plateaus']) == 1 and m['plateaus'][0]['end'] == pytest.approx(4.0)
+    assert m['steady_rms_max'] == 0.0
