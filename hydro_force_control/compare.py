@@ -398,6 +398,11 @@ def summary_lines(results):
             f'`{_git_revision()}` on the `paper_lab` preset; {len(results)} runs.', ''] + lines
 
 
+def _gap():
+    plant = PlantParams.preset('paper_lab')
+    return plant.contact_position - plant.initial_position
+
+
 def write_report(out_dir, config, results, wall_time, plots):
     """Write ``report.md`` (tables, verdict, plots) and ``metrics.csv`` into ``out_dir``."""
     out_dir = Path(out_dir)
@@ -409,8 +414,8 @@ def write_report(out_dir, config, results, wall_time, plots):
              'Metrics per `hydro_force_control/metrics.py`: settling into max(5 % of the step, '
              '10 N) and staying there; steady values over the last 2 s of each plateau; '
              '"oscillation" is half the peak-to-peak force there; a contact loss is the rod '
-             'leaving the block after its first contact. The first plateau includes the 2 mm '
-             'approach to the block.', '',
+             'leaving the block after its first contact. The first plateau includes the '
+             f'{1e3 * _gap():.1f} mm approach to the block.', '',
              f'Total wall time: {wall_time:.1f} s.', '',
              '## Verdict', '', *summary_lines(results), '',
              'Score: a run with contact losses ranks below any run without; then the worst '
