@@ -13,7 +13,7 @@ ROS_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 	AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
 	PYTHONDONTWRITEBYTECODE=1 MPLBACKEND=Agg
 
-.PHONY: all venv test bench experiments bringup constraints clean
+.PHONY: all venv test bench experiments bringup readme-params constraints clean
 
 all: test
 
@@ -36,6 +36,19 @@ bench: venv
 
 experiments: venv
 	@$(ROS_ENV) $(PY) -m hydro_force_control.experiments all --out out/experiments
+
+# The closed loop over DDS: three node processes, stabilizer on, 0.3 s software deadtime,
+# the E3 step profile in real time; prints the run's metrics as JSON.
+bringup: venv
+	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --deadtime 0.3; \
+	rc=$$?; $(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
+
+# Rewrite the README's parameter tables from the code's declarations.
+readme-params: venv
+	@$(PY) -c "import re, pathlib; from hydro_force_control.parameters import \
+	render_parameter_tables as r; p = pathlib.Path('README.md'); s = p.read_text(); \
+	a, b = '<!-- params:start -->', '<!-- params:end -->'; \
+	p.write_text(s[:s.index(a) + len(a)] + '\n' + r().strip() + '\n' + s[s.index(b):])"
 
 constraints:
 	rm -rf /tmp/hfc_constraints_venv && $(PYTHON) -m venv /tmp/hfc_constraints_venv

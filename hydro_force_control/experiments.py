@@ -120,7 +120,7 @@ COLUMNS = (
     ('settling_time_max', 'settle max (s)', '{:.2f}'),
     ('overshoot_max_pct', 'overshoot max (%)', '{:.0f}'),
     ('steady_rms_max', 'steady RMS max (N)', '{:.1f}'),
-    ('steady_bias_max_abs', '|bias| max (N)', '{:.1f}'),
+    ('steady_bias_max_abs', 'abs bias max (N)', '{:.1f}'),
     ('oscillation_max', 'oscillation (N)', '{:.1f}'),
     ('frequency', 'freq (Hz)', '{:.2f}'),
     ('contact_losses', 'contact losses', '{:d}'),
