@@ -6,10 +6,12 @@ in ``config/scenarios``. The thresholds are the paper's words turned into number
 repeated loss of contact, "converges" is settling into the 5 % band and staying there.
 """
 
+from dataclasses import replace
 import math
 
 from hydro_force_control.experiments import (
     experiment_path, load_experiment, main, run_experiment, with_plant_preset)
+from hydro_force_control.simulation import simulate
 import numpy as np
 import pytest
 
@@ -210,3 +212,14 @@ def test_ideal_plant_limit_cycles_in_e1_where_paper_lab_converges(runs):
         assert results[env].metrics['oscillation_max'] > 100.0, env
         assert runs('E1')[env].metrics['oscillation_max'] < 15.0, env
     assert results['steel'].metrics['contact_losses'] >= 3
+
+
+def test_halving_the_plant_step_changes_the_e1_force_trace_by_under_1pct_of_the_step(runs):
+    # Issue 3 numerics: step refinement on the closed-loop E1 scenario (rubber and steel).
+    for env in ('rubber', 'steel'):
+        coarse = runs('E1')[env]
+        s = coarse.scenario
+        fine_plant = replace(s.plant, internal_step=s.plant.internal_step / 2.0)
+        fine = simulate(replace(s, plant=fine_plant))
+        rms = float(np.sqrt(np.mean((fine.f - coarse.trace.f) ** 2)))
+        assert rms < 0.01 * 500.0, (env, rms)
