@@ -551,6 +551,9 @@ class HydraulicPlant:
 
         Returns ``(q_s, q_h, q_r, g_ss, g_hh, g_rr, g_ph, g_pr, head_relief, rod_relief)``
         where ``g_ph`` / ``g_pr`` couple the pump line with the head / rod (through the spool).
+        The regularised orifice law (``_orifice``) is written out inline for each valve on
+        purpose: this runs several times per Newton iteration, the innermost loop of the plant,
+        where a Python call per valve is a noticeable share of the cost.
         """
         pcr2 = self._pcr2
         k_rel = self._k_rel
