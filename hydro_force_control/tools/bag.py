@@ -1,0 +1,565 @@
+"""
+Record, play, replay, plot and export rosbag2 bags of the package's topics (no rosbag2 needed).
+
+Bags are rosbag2 directories (storage mcap, metadata version 9) that ``ros2 bag`` on a Jazzy
+install reads and plays; ``record`` and ``play`` are rclpy nodes, everything else is offline
+(:mod:`hydro_force_control.bagio`). Usable as ``ros2 run hydro_force_control bag ...``.
+
+Examples::
+
+    bag record -o run1 --duration 10          # the package's topics
+    bag play run1 --clock 1000 --rate 1.0
+    bag replay run1 --params faster.yaml --out replay1
+    bag plot run1 --out run1.png
+    bag export run1 --csv run1.csv
+    bag reindex run1                          # a killed recorder's bag
+"""
+
+import argparse
+import importlib
+import json
+import math
+import os
+from pathlib import Path
+import shutil
+import signal
+import sys
+import tempfile
+import time
+
+from hydro_force_control import bagio
+from hydro_force_control.bagio import BagError
+import numpy as np
+
+RECORDER_NAME = 'bag_recorder'
+PLAYER_NAME = 'bag_player'
+# Subscription depth of the recorder: a burst of this many messages per topic is absorbed
+# while the executor writes (the package's topics run at 100 Hz, lockstep at ~400 Hz).
+RECORD_DEPTH = 1000
+FLUSH_PERIOD = 1.0      # s of wall time between mcap chunk flushes (loss bound when killed)
+DISCOVERY_PERIOD = 0.1  # s between topic discovery passes
+
+
+class CommandError(Exception):
+    """A command cannot run as asked (one line on stderr, exit code 2)."""
+
+
+# --------------------------------------------------------------------------- rclpy glue
+def _qos_from_profile(q):
+    """Return the rosbags Qos of an rclpy QoSProfile (as Jazzy stores offered profiles)."""
+    return bagio.make_qos(int(q.history), q.depth, int(q.reliability), int(q.durability),
+                          q.deadline.nanoseconds, q.lifespan.nanoseconds, int(q.liveliness),
+                          q.liveliness_lease_duration.nanoseconds,
+                          q.avoid_ros_namespace_conventions)
+
+
+def _subscription_qos(offered):
+    """Return a QoSProfile that matches every offered profile (rosbag2's adaptive choice)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    reliable = all(q.reliability.name == 'RELIABLE' for q in offered)
+    transient = bool(offered) and all(q.durability.name == 'TRANSIENT_LOCAL' for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+def _publisher_qos(offered):
+    """Return the QoSProfile to replay a topic with, from its recorded offered profiles."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    best_effort = any(q.reliability.name == 'BEST_EFFORT' for q in offered)
+    transient = bool(offered) and all(q.durability.name == 'TRANSIENT_LOCAL' for q in offered)
+    # Endpoint info reports history "unknown" and depth 0; keep a queue for bursts.
+    depth = max([q.depth for q in offered] + [10])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+def _message_class(msgtype):
+    pkg, _, name = msgtype.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    except (ImportError, AttributeError):
+        raise BagError(f'unknown message type {msgtype}: the Python package {pkg} is not '
+                       'installed') from None
+
+
+def _hidden(topic):
+    return any(part.startswith('_') for part in topic.split('/') if part)
+
+
+class BagRecorder:
+    """
+    An rclpy node that records topics into a :class:`bagio.BagWriter` as raw CDR bytes.
+
+    Topics are subscribed once a publisher is discovered, with the type and RIHS01 hash the
+    publishers announce and a QoS that matches all of them (reliable only if every publisher
+    is); the publishers' QoS are stored as ``offered_qos_profiles``. Timestamps are the node
+    clock at reception (sim time with ``use_sim_time``). The controller's parameters are read
+    once with the ``get_parameters`` service of ``params_node``.
+    """
+
+    def __init__(self, context, writer, topics=None, all_topics=False, use_sim_time=False,
+                 params_node='/controller', name=RECORDER_NAME):
+        from rclpy.clock import Clock, ClockType
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        self.node = Node(name, context=context, parameter_overrides=[
+            Parameter('use_sim_time', value=bool(use_sim_time))])
+        self.writer = writer
+        self.topics = None if all_topics else list(topics or bagio.PACKAGE_TOPICS)
+        self.counts = {}
+        self.subscriptions = {}
+        self.skipped = set()
+        self.params_node = params_node
+        self.parameters = None
+        self._params_future = None
+        self._clock = self.node.get_clock()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # Wall-clock timers: under sim time a standing /clock must not stop discovery or flushes.
+        self.node.create_timer(DISCOVERY_PERIOD, self.discover, clock=steady)
+        self.node.create_timer(FLUSH_PERIOD, self.writer.flush, clock=steady)
+        self.discover()
+
+    def discover(self):
+        """Subscribe to the wanted topics that have publishers now."""
+        types = dict(self.node.get_topic_names_and_types())
+        wanted = self.topics if self.topics is not None else [
+            t for t in types if not _hidden(t)]
+        for topic in wanted:
+            if topic in self.subscriptions or topic in self.skipped or topic not in types:
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            infos = [i for i in infos if i.node_name != self.node.get_name()]
+            if not infos:
+                continue
+            msgtype = types[topic][0]
+            if not bagio.known_type(msgtype):
+                if self.topics is not None:
+                    raise BagError(f'topic {topic} has unknown message type {msgtype}')
+                print(f'bag record: skipping {topic}: unknown message type {msgtype}',
+                      file=sys.stderr)
+                self.skipped.add(topic)
+                continue
+            cls = _message_class(msgtype)
+            hashes = {str(i.topic_type_hash) for i in infos} - {'INVALID'}
+            rihs01 = sorted(hashes)[0] if hashes else None
+            offered = [i.qos_profile for i in infos]
+            self.writer.add_topic(topic, msgtype, [_qos_from_profile(q) for q in offered],
+                                  rihs01)
+            self.counts[topic] = 0
+            self.subscriptions[topic] = self.node.create_subscription(
+                cls, topic, lambda data, t=topic: self._on_message(t, data),
+                _subscription_qos(offered), raw=True)
+        self._fetch_parameters()
+
+    def _on_message(self, topic, data):
+        self.writer.write(topic, self._clock.now().nanoseconds, data)
+        self.counts[topic] += 1
+
+    def _fetch_parameters(self):
+        if self.parameters is not None or not self.params_node:
+            return
+        if self._params_future is None:
+            names = {(ns.rstrip('/') + '/' + n) for n, ns in
+                     self.node.get_node_names_and_namespaces()}
+            if self.params_node not in names:
+                return
+            from rcl_interfaces.srv import GetParameters, ListParameters
+            self._list = self.node.create_client(ListParameters,
+                                                 self.params_node + '/list_parameters')
+            self._get = self.node.create_client(GetParameters,
+                                                self.params_node + '/get_parameters')
+            if not (self._list.service_is_ready() and self._get.service_is_ready()):
+                self._params_future = None
+                return
+            self._params_future = self._list.call_async(ListParameters.Request())
+            self._params_stage = 'list'
+            return
+        if not self._params_future.done():
+            return
+        result = self._params_future.result()
+        from rcl_interfaces.srv import GetParameters
+        if self._params_stage == 'list':
+            self._names = [n for n in result.result.names]
+            self._params_future = self._get.call_async(GetParameters.Request(names=self._names))
+            self._params_stage = 'get'
+            return
+        from rclpy.parameter import parameter_value_to_python
+        values = {n: parameter_value_to_python(v) for n, v in zip(self._names, result.values)}
+        self.parameters = values
+        text = json.dumps(values, sort_keys=True)   # JSON is YAML, and keeps floats exact
+        self.writer.set_custom_data(bagio.PARAMS_KEY, text)
+        # Written now so that a killed recorder's bag keeps them (reindex restores them).
+        (Path(self.writer.path) / bagio.PARAMS_SIDECAR).write_text(text + '\n')
+
+    def destroy(self):
+        """Destroy the node (the writer is closed by the caller)."""
+        self.node.destroy_node()
+
+
+def record(output, topics=None, all_topics=False, duration=None, use_sim_time=False,
+           params_node='/controller', args=None):
+    """Record until SIGINT/SIGTERM or ``duration`` (s, wall); return ``{topic: count}``."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    bagio.check_output_dir(output)
+    context = Context()
+    rclpy.init(context=context, args=args)
+    writer = None
+    recorder = None
+    try:
+        writer = bagio.BagWriter(output)
+        executor = SingleThreadedExecutor(context=context)
+        recorder = BagRecorder(context, writer, topics, all_topics, use_sim_time, params_node)
+        executor.add_node(recorder.node)
+        end = math.inf if duration is None else time.monotonic() + duration
+        try:
+            while time.monotonic() < end and context.ok():
+                executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        return dict(recorder.counts)
+    finally:
+        # Whatever ended the recording, the bag gets its summary and metadata.yaml.
+        if writer is not None:
+            writer.close()
+        if recorder is not None:
+            recorder.destroy()
+        rclpy.try_shutdown(context=context)
+
+
+# --------------------------------------------------------------------------- play
+def _parse_remaps(remaps):
+    out = {}
+    for r in remaps or ():
+        src, sep, dst = r.partition(':=')
+        if not sep or not src or not dst:
+            raise CommandError(f'--remap {r!r}: expected from:=to')
+        out[src] = dst
+    return out
+
+
+def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, delay=0.0,
+         args=None):
+    """
+    Publish a bag's messages with their recorded timing scaled by ``rate``; return counts.
+
+    ``clock_hz`` also publishes ``/clock`` at that rate (wall) with the bag time (a recorded
+    ``/clock`` is then not replayed). Messages are loaded into memory first.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    if not (rate > 0 and math.isfinite(rate)):
+        raise CommandError(f'--rate must be > 0, got {rate!r}')
+    if clock_hz is not None and not (clock_hz > 0 and math.isfinite(clock_hz)):
+        raise CommandError(f'--clock must be > 0 Hz, got {clock_hz!r}')
+    remap = _parse_remaps(remaps)
+    recorded = bagio.topic_qos(path)
+    if topics:
+        missing = [t for t in topics if t not in recorded]
+        if missing:
+            raise BagError(f'bag {str(path)!r} has no topic {", ".join(missing)}')
+    selected = {t: v for t, v in recorded.items() if not topics or t in topics}
+    if clock_hz is not None:
+        selected.pop('/clock', None)
+    classes = {t: _message_class(m) for t, (m, _) in selected.items()}
+    messages = [(t, topic, data) for topic, _, t, data, _ in
+                bagio.raw_messages(path, set(selected))]
+    context = Context()
+    rclpy.init(context=context, args=args)
+    node = Node(PLAYER_NAME, context=context)
+    counts = {t: 0 for t in selected}
+    try:
+        pubs = {t: node.create_publisher(classes[t], remap.get(t, t),
+                                         _publisher_qos(selected[t][1])) for t in selected}
+        clock_pub = None
+        if clock_hz is not None:
+            from rosgraph_msgs.msg import Clock
+            clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10))
+        # Give late joiners the time to discover the publishers (ros2 bag play --delay).
+        end = time.monotonic() + delay
+        while time.monotonic() < end and context.ok():
+            time.sleep(min(0.01, max(0.0, end - time.monotonic())))
+        if not messages:
+            return counts
+        t0 = messages[0][0]
+        while True:
+            _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context)
+            if not loop:
+                break
+        return counts
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return counts
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
+    from rosgraph_msgs.msg import Clock
+    wall0 = time.monotonic()
+    clock_step_wall = 1.0 / clock_hz if clock_hz else math.inf
+    clock_step_ns = clock_step_wall * rate * 1e9
+    n_clock = 0
+    i = 0
+    clock_msg = Clock()
+    end_ns = messages[-1][0]
+    while context.ok():
+        msg_due = wall0 + (messages[i][0] - t0) / rate * 1e-9 if i < len(messages) else math.inf
+        clock_due = wall0 + n_clock * clock_step_wall if clock_pub is not None else math.inf
+        if i >= len(messages) and (clock_pub is None or t0 + n_clock * clock_step_ns > end_ns):
+            return
+        due = min(msg_due, clock_due)
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(min(wait, 0.05))
+            continue
+        if msg_due <= clock_due:
+            # Messages first: at equal times the node sees the data before the clock tick.
+            t, topic, data = messages[i]
+            pubs[topic].publish(data)
+            counts[topic] += 1
+            i += 1
+        else:
+            ns = int(t0 + round(n_clock * clock_step_ns))
+            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
+            clock_pub.publish(clock_msg)
+            n_clock += 1
+
+
+# --------------------------------------------------------------------------- offline commands
+def _parse_sets(sets):
+    import yaml
+    out = {}
+    for s in sets or ():
+        name, sep, text = s.partition(':=')
+        if not sep or not name:
+            raise CommandError(f'-p {s!r}: expected name:=value')
+        out[name] = yaml.safe_load(text)
+    return out
+
+
+def _finish_dir(tmp, out):
+    # The output appears complete or not at all: built aside, then renamed into place.
+    out = Path(out)
+    if out.is_dir():
+        out.rmdir()
+    os.replace(tmp, out)
+
+
+def _tmp_beside(out):
+    out = Path(out).absolute()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f'.{out.name}.partial.', dir=out.parent))
+
+
+def _state_message(values, field_names):
+    ts = bagio.typestore()
+    T = ts.types
+    layout = T['std_msgs/msg/MultiArrayLayout'](dim=[T['std_msgs/msg/MultiArrayDimension'](
+        label=','.join(field_names), size=len(field_names), stride=len(field_names))],
+        data_offset=0)
+    msg = T['std_msgs/msg/Float64MultiArray'](layout=layout,
+                                               data=np.asarray(values, dtype=np.float64))
+    return ts.serialize_cdr(msg, 'std_msgs/msg/Float64MultiArray')
+
+
+def _write_replay_bag(path, bag, result):
+    ts = bagio.typestore()
+    Float64 = ts.types['std_msgs/msg/Float64']
+    writer = bagio.BagWriter(path)
+    try:
+        qos = bagio.topic_qos(bag)
+        for topic, (msgtype, offered) in qos.items():
+            if bagio.known_type(msgtype):
+                writer.add_topic(topic, msgtype, offered)
+        reliable = [bagio.make_qos()]
+        writer.add_topic(bagio.REPLAY_COMMAND_TOPIC, 'std_msgs/msg/Float64', reliable)
+        writer.add_topic(bagio.REPLAY_STATE_TOPIC, 'std_msgs/msg/Float64MultiArray', reliable)
+        for topic, _, t, data, _ in bagio.raw_messages(bag, set(writer.connections)):
+            writer.write(topic, t, data)
+        state_t = None
+        rec = bagio.Recording(bag, topics={bagio.STATE_TOPIC})
+        if rec.has(bagio.STATE_TOPIC) and len(rec.series[bagio.STATE_TOPIC]) == len(result):
+            state_t = rec.series[bagio.STATE_TOPIC].t_ns
+        c = result.columns
+        for k in range(len(result)):
+            t_ns = int(state_t[k]) if state_t is not None else int(round(c['t'][k] * 1e9))
+            writer.write(bagio.REPLAY_COMMAND_TOPIC, t_ns,
+                         ts.serialize_cdr(Float64(data=float(c['u'][k])),
+                                          'std_msgs/msg/Float64'))
+            writer.write(bagio.REPLAY_STATE_TOPIC, t_ns, _state_message(
+                [c[n][k] for n in bagio.REPLAY_FIELDS], bagio.REPLAY_FIELDS))
+    finally:
+        writer.close()
+
+
+def replay_command(bag, out, params_files=(), sets=(), mode='auto'):
+    """Run ``bag replay``: CSV, new bag, metrics and plot in ``out``; return the metrics."""
+    bagio.check_output_dir(out)
+    recording = bagio.Recording(bag)
+    values = dict(recording.parameters)
+    source = 'recorded' if values else 'package defaults (the bag carries no parameters)'
+    if params_files:
+        values.update(bagio.load_params_files(params_files))
+        source = ('recorded + ' if recording.parameters else '') + ', '.join(params_files)
+    values.update(_parse_sets(sets))
+    config = bagio.replay_config(values)
+    if mode == 'state' or (mode == 'auto' and recording.has(bagio.STATE_TOPIC)):
+        recording.require(bagio.STATE_TOPIC, why='for a replay from the recorded state')
+    result = bagio.replay(recording, config, mode)
+    metrics = bagio.replay_metrics(result, config)
+    metrics['parameters'] = source
+    tmp = _tmp_beside(out)
+    try:
+        result.to_csv(tmp / 'replay.csv')
+        _write_replay_bag(tmp / 'bag', bag, result)
+        (tmp / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True) + '\n')
+        if recording.has(bagio.STATE_TOPIC):
+            trace = bagio.recording_trace(recording)
+            title = (f'replay of {Path(bag).name}: B_x = {config.controller.proxy_viscosity:g} '
+                     f'N s/m, M_x = {config.controller.proxy_mass:g} kg')
+            bagio.plot_trace(trace, tmp / 'replay.png', title=title, replayed=result)
+        _finish_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return metrics
+
+
+def _write_file_atomic(out, write):
+    out = Path(out)
+    if out.is_dir():
+        raise BagError(f'output {str(out)!r} is a directory')
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{out.name}.', suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def plot_command(bag, out):
+    """Run ``bag plot``: the standard plots of a bag with the package's topics."""
+    recording = bagio.Recording(bag)
+    recording.require(bagio.STATE_TOPIC, why='for the plots')
+    trace = bagio.recording_trace(recording)
+    _write_file_atomic(out, lambda p: bagio.plot_trace(trace, p, title=Path(bag).name))
+    return len(trace)
+
+
+def export_command(bag, out):
+    """Run ``bag export``: the per-cycle trace (``simulation.TRACE_FIELDS``) as CSV."""
+    recording = bagio.Recording(bag)
+    recording.require(bagio.STATE_TOPIC, why='for the export')
+    trace = bagio.recording_trace(recording)
+    _write_file_atomic(out, trace.to_csv)
+    return len(trace)
+
+
+# --------------------------------------------------------------------------- command line
+def _parser():
+    p = argparse.ArgumentParser(prog='bag', description=__doc__.split('\n\n')[0])
+    sub = p.add_subparsers(dest='command', required=True)
+    r = sub.add_parser('record', help='record topics into a new bag (mcap, metadata v9)')
+    r.add_argument('-o', '--output', required=True, help='bag directory (new or empty)')
+    g = r.add_mutually_exclusive_group()
+    g.add_argument('--topics', nargs='+', help='topics to record (default: the package\'s)')
+    g.add_argument('-a', '--all', action='store_true', help='record every visible topic')
+    r.add_argument('--duration', type=float, help='stop after this many seconds (wall)')
+    r.add_argument('--use-sim-time', action='store_true', help='timestamps from /clock')
+    r.add_argument('--params-node', default='/controller',
+                   help="node whose parameters are stored with the bag ('' for none)")
+    pl = sub.add_parser('play', help='publish a bag with its recorded timing and QoS')
+    pl.add_argument('bag')
+    pl.add_argument('-r', '--rate', type=float, default=1.0)
+    pl.add_argument('--clock', type=float, nargs='?', const=1000.0, default=None,
+                    metavar='HZ', help='publish /clock (default 1000 Hz when given)')
+    pl.add_argument('-l', '--loop', action='store_true')
+    pl.add_argument('--topics', nargs='+')
+    pl.add_argument('--remap', nargs='+', metavar='FROM:=TO')
+    pl.add_argument('-d', '--delay', type=float, default=0.0,
+                    help='wait this long (s) after creating the publishers')
+    rp = sub.add_parser('replay', help='offline: recompute the commands with other parameters')
+    rp.add_argument('bag')
+    rp.add_argument('--params', nargs='+', default=[], metavar='YAML',
+                    help='controller params files applied over the recorded parameters')
+    rp.add_argument('-p', '--set', nargs='+', default=[], metavar='NAME:=VALUE')
+    rp.add_argument('--mode', choices=('auto', 'state', 'sensors'), default='auto',
+                    help='inputs from the recorded ~/state (exact) or the sensor topics')
+    rp.add_argument('--out', required=True, help='output directory (new or empty)')
+    pt = sub.add_parser('plot', help='force, target, command, position and stabilizer plots')
+    pt.add_argument('bag')
+    pt.add_argument('--out', required=True, help='PNG file')
+    ex = sub.add_parser('export', help='the per-cycle trace as CSV')
+    ex.add_argument('bag')
+    ex.add_argument('--csv', required=True)
+    ri = sub.add_parser('reindex', help='rebuild a killed recorder\'s bag (mcap + metadata)')
+    ri.add_argument('bag')
+    info = sub.add_parser('info', help='topics, types and counts of a bag')
+    info.add_argument('bag')
+    return p
+
+
+def main(argv=None):
+    """Run the ``bag`` command; return an exit code (2 on bad input, with one line)."""
+    argv = sys.argv[1:] if argv is None else argv
+    # ros2 run passes --ros-args ...; they are for rclpy, not for argparse.
+    ros_args = []
+    if '--ros-args' in argv:
+        i = argv.index('--ros-args')
+        argv, ros_args = argv[:i], argv[i:]
+    args = _parser().parse_args(argv)
+    rcl_args = [sys.argv[0]] + ros_args
+    # SIGTERM ends a recording like SIGINT does (writer closed, metadata written).
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        if args.command == 'record':
+            counts = record(args.output, args.topics, args.all, args.duration,
+                            args.use_sim_time, args.params_node, rcl_args)
+            print(json.dumps({'bag': args.output, 'messages': counts}, indent=2))
+        elif args.command == 'play':
+            counts = play(args.bag, args.rate, args.clock, args.loop, args.topics, args.remap,
+                          args.delay, rcl_args)
+            print(json.dumps({'bag': args.bag, 'published': counts}, indent=2))
+        elif args.command == 'replay':
+            metrics = replay_command(args.bag, args.out, args.params, args.set, args.mode)
+            print(json.dumps(metrics, indent=2, sort_keys=True))
+        elif args.command == 'plot':
+            n = plot_command(args.bag, args.out)
+            print(f'{args.out}: {n} cycles')
+        elif args.command == 'export':
+            n = export_command(args.bag, args.csv)
+            print(f'{args.csv}: {n} cycles')
+        elif args.command == 'reindex':
+            counts = bagio.reindex(args.bag)
+            print(json.dumps({'bag': args.bag, 'messages': counts}, indent=2))
+        elif args.command == 'info':
+            info = bagio.bag_info(args.bag)
+            print(json.dumps({'bag': args.bag, 'message_count': info['message_count'],
+                              'topics': {t: {'type': m, 'count': c}
+                                         for t, (m, c) in info['topics'].items()}}, indent=2))
+    except KeyboardInterrupt:
+        return 0
+    except (BagError, CommandError) as e:
+        print(f'bag {args.command}: error: {e}', file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f'bag {args.command}: error: {e.strerror or e}: {e.filename or ""}'.rstrip(': '),
+              file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
