@@ -139,22 +139,22 @@ class QuasiStaticModel:
         return (-self.F_rM, self.F_hM)
 
     def _force_extending(self, v, w):
-        # u > 0, v > 0: meter-in head pressure is a projection of H (design note 5).
+        # u > 0, v > 0: the head is fed from the pump (meter-in), the rod drains (meter-out).
         p = self.params
-        q = p.A_h * v
-        p_h = self.pump_pressure(q) - (q / (self._c_ph * w)) ** 2
-        p_h = min(max(p_h, 0.0), p.P_hM)
-        p_r = min((p.A_r * v / (self._c_tr * w)) ** 2, p.P_rM)
-        return p.A_h * p_h - p.A_r * p_r
+        return self._metered_force(p.A_h, self._c_ph, p.P_hM, p.A_r, self._c_tr, p.P_rM, v, w)
 
     def _force_retracting(self, s, w):
-        # u < 0, v < 0 with s = |v|, w = |u|: mirror of the extending case.
+        # u < 0, v < 0 with s = |v|, w = |u|: the mirror image, rod fed and head drained.
         p = self.params
-        q = p.A_r * s
-        p_r = self.pump_pressure(q) - (q / (self._c_pr * w)) ** 2
-        p_r = min(max(p_r, 0.0), p.P_rM)
-        p_h = min((p.A_h * s / (self._c_th * w)) ** 2, p.P_hM)
-        return p.A_h * p_h - p.A_r * p_r
+        return -self._metered_force(p.A_r, self._c_pr, p.P_rM, p.A_h, self._c_th, p.P_hM, s, w)
+
+    def _metered_force(self, A_in, c_in, P_in, A_out, c_out, P_out, s, w):
+        # The meter-in pressure is the projection of H (design note 5), the meter-out one an
+        # orifice to tank capped by its relief; returns A_in P_in - A_out P_out at speed s.
+        q = A_in * s
+        p_in = min(max(self.pump_pressure(q) - (q / (c_in * w)) ** 2, 0.0), P_in)
+        p_out = min((A_out * s / (c_out * w)) ** 2, P_out)
+        return A_in * p_in - A_out * p_out
 
     def gamma_range(self, v):
         """Return ``Gamma(v, B)``, the forces reachable at velocity ``v`` with some ``u`` in B."""
@@ -245,56 +245,48 @@ class QuasiStaticModel:
         if v == 0.0:
             return 0.0
         p = self.params
-        mode = self.at_wall if at_wall is None else at_wall
         if v > 0.0:
-            # Extension: g(y) = A_h proj([0, P_hM], S - a y) - A_r min(b y, P_rM), non-increasing.
             if f <= -self.F_rM:
-                return self._u_wall(v) if mode == 'continuous' else 0.0
-            S = self.pump_pressure(p.A_h * v)
-            a = (p.A_h * v / self._c_ph) ** 2
-            b = (p.A_r * v / self._c_tr) ** 2
-
-            def g(y):
-                return p.A_h * min(max(S - a * y, 0.0), p.P_hM) - p.A_r * min(b * y, p.P_rM)
-
-            kinks = ((S - p.P_hM) / a, S / a, p.P_rM / b)
-            y = self._invert(g, kinks, f, sign=1.0)
-            return 1.0 if y <= 1.0 else 1.0 / math.sqrt(y)
-        # Retraction: g(y) = A_h min(a y, P_hM) - A_r proj([0, P_rM], S - b y), non-decreasing.
+                return self._wall_choice(v, at_wall)
+            # Extension: the head is metered in from the pump, the rod out to tank.
+            q = p.A_h * v
+            y = self._inverse_y(p.A_h, p.P_hM, self.pump_pressure(q), (q / self._c_ph) ** 2,
+                                p.A_r, p.P_rM, (p.A_r * v / self._c_tr) ** 2, f)
+            return 1.0 / math.sqrt(y)
         if f >= self.F_hM:
-            return self._u_wall(v) if mode == 'continuous' else 0.0
-        s = -v
-        S = self.pump_pressure(p.A_r * s)
-        a = (p.A_h * s / self._c_th) ** 2
-        b = (p.A_r * s / self._c_pr) ** 2
+            return self._wall_choice(v, at_wall)
+        # Retraction, the mirror image: the rod is metered in, the head out; force sign flips.
+        q = -p.A_r * v
+        y = self._inverse_y(p.A_r, p.P_rM, self.pump_pressure(q), (q / self._c_pr) ** 2,
+                            p.A_h, p.P_hM, (p.A_h * v / self._c_th) ** 2, -f)
+        return -1.0 / math.sqrt(y)
 
-        def g(y):
-            return p.A_h * min(a * y, p.P_hM) - p.A_r * min(max(S - b * y, 0.0), p.P_rM)
-
-        kinks = (p.P_hM / a, (S - p.P_rM) / b, S / b)
-        y = self._invert(g, kinks, f, sign=-1.0)
-        return -1.0 if y <= 1.0 else -1.0 / math.sqrt(y)
+    def _wall_choice(self, v, at_wall):
+        mode = self.at_wall if at_wall is None else at_wall
+        return self._u_wall(v) if mode == 'continuous' else 0.0
 
     @staticmethod
-    def _invert(g, kinks, f, sign):
+    def _inverse_y(A_in, P_in, S, a, A_out, P_out, b, f):
         """
-        Smallest ``y >= 1`` with ``g(y) = f`` for a monotone piecewise-linear ``g``.
+        Return the smallest ``y = 1/u^2 >= 1`` with ``g(y) = f`` (1 when ``f >= g(1)``).
 
-        ``sign = 1`` for non-increasing ``g``, ``-1`` for non-decreasing. Returns 1 when ``f`` is
-        beyond ``g(1)`` (saturation). The caller guarantees that ``f`` is strictly inside the
-        far wall, which ``g`` reaches at its last kink.
+        ``g(y) = A_in proj([0, P_in], S - a y) - A_out min(b y, P_out)`` (design note 8.2) is
+        continuous, non-increasing and affine between its kinks ``(S - P_in)/a``, ``S/a`` and
+        ``P_out/b``, so the segment where it passes ``f`` is interpolated exactly. The caller
+        guarantees ``f > g(inf) = -A_out P_out``, which ``g`` reaches at its last kink.
         """
         y0 = 1.0
-        g0 = sign * g(y0)
-        sf = sign * f
-        if sf >= g0:
+        g0 = A_in * min(max(S - a, 0.0), P_in) - A_out * min(b, P_out)
+        if f >= g0:
             return 1.0
-        for y1 in sorted(k for k in kinks if k > 1.0):
-            g1 = sign * g(y1)
-            if g1 <= sf:
+        for y1 in sorted(((S - P_in) / a, S / a, P_out / b)):
+            if y1 <= 1.0:
+                continue
+            g1 = A_in * min(max(S - a * y1, 0.0), P_in) - A_out * min(b * y1, P_out)
+            if g1 <= f:
                 if g1 == g0:
                     return y0
-                return y0 + (y1 - y0) * (g0 - sf) / (g0 - g1)
+                return y0 + (y1 - y0) * (g0 - f) / (g0 - g1)
             y0, g0 = y1, g1
         return y0
 
