@@ -551,6 +551,7 @@ class ReplayConfig:
     actuator: ActuatorParams
     sensor_timeout: float = 0.1
     start_armed: bool = True
+    lockstep: bool = False
 
 
 def replay_config(values):
@@ -559,7 +560,8 @@ def replay_config(values):
         return ReplayConfig(dataclass_from_values(ControllerParams(), values),
                             dataclass_from_values(ActuatorParams(), values, 'actuator.'),
                             float(values.get('sensor_timeout', 0.1)),
-                            bool(values.get('start_armed', True)))
+                            bool(values.get('start_armed', True)),
+                            bool(values.get('lockstep', False)))
     except (ValueError, TypeError) as e:
         raise BagError(f'invalid controller parameters: {" ".join(str(e).split())}') from None
 
@@ -677,17 +679,21 @@ def replay_sensors(recording, config, ticks_ns=None):
     """
     Recompute u from the raw sensor and target topics as the controller node would.
 
-    Each cycle at ``ticks_ns`` (default: the receive times of the recorded ``~/state``
-    messages, else a grid of ``period`` from the first sensor message) uses the latest
-    pressures, joint state and target received before it, the node's velocity estimate
-    (backward difference over the header stamps) and its supervisor (sensor_timeout on the
+    Real time: each cycle at ``ticks_ns`` (default: the receive times of the recorded
+    ``~/state`` messages, else a grid of ``period`` from the first sensor message) uses the
+    latest pressures, joint state and target received before it, the node's velocity estimate
+    (backward difference over the header stamps) and its supervisor (``sensor_timeout`` on the
     receive times). Approximate for a live recording: the recorder's receive order is not the
-    controller's (DDS latency), and the target comes from ``target_force`` or, without it,
-    from the recorded ``~/state`` f_d.
+    controller's (DDS latency); exact for a bag played into the node with ``--clock`` when no
+    message is due within the DDS latency of a tick. Lockstep (recorded ``lockstep: true``):
+    cycle k uses the sensor set stamped k T, as the node does, which is exact. The target
+    comes from ``target_force`` or, without it, from the recorded ``~/state`` f_d.
     """
     recording.require(*SENSOR_TOPICS, why='for a replay from the sensor topics')
     period = config.controller.period
     state = recording.state() if recording.has(STATE_TOPIC) else None
+    if config.lockstep and state is not None:
+        return _replay_lockstep_sensors(recording, config, state)
     if ticks_ns is None:
         if state is not None:
             ticks_ns = recording.series[STATE_TOPIC].t_ns
@@ -699,18 +705,17 @@ def replay_sensors(recording, config, ticks_ns=None):
     ticks_ns = np.asarray(ticks_ns, dtype=np.int64)
     u_rec = np.full(len(ticks_ns), np.nan)
     f_d_state = None
+    start_time = -math.inf
     if state is not None and len(state['t']) == len(ticks_ns):
         u_rec = state['u']
         f_d_state = state['f_d']
-    model = QuasiStaticModel(config.actuator)
-    limits = model.force_limits()
-    controller = ForceController(config.controller, model)
-    velocity = VelocityEstimator(period)
-    supervisor = Supervisor(config.sensor_timeout, armed=config.start_armed)
+        # The node's start gate (target_scenario start_time) and arming are not in the sensor
+        # topics: the first recorded active cycle stands for them.
+        active = np.flatnonzero(state['active'] == 1.0)
+        if active.size:
+            start_time = int(ticks_ns[active[0]]) * 1e-9
+    cycle = _Cycle(config, start_time)
     events = sorted(_events(recording))
-    p_head = p_rod = math.nan
-    v = 0.0
-    f_d = 0.0
     head = recording.series['/head_pressure'].values[:, 0]
     rod = recording.series['/rod_pressure'].values[:, 0]
     js = recording.series['/joint_states']
@@ -723,38 +728,107 @@ def replay_sensors(recording, config, ticks_ns=None):
             t_ns, _, kind, i = events[j]
             j += 1
             now = t_ns * 1e-9
-            if kind == 'head_pressure' and math.isfinite(head[i]):
-                p_head = absolute_to_gauge(head[i])
-                supervisor.received(kind, now)
-            elif kind == 'rod_pressure' and math.isfinite(rod[i]):
-                p_rod = absolute_to_gauge(rod[i])
-                supervisor.received(kind, now)
-            elif kind == 'joint_states' and math.isfinite(js.values[i, 0]):
-                if 'joint_states' in supervisor.stale(now):
-                    velocity.reset()
+            if kind == 'head_pressure':
+                cycle.pressure(kind, head[i], now)
+            elif kind == 'rod_pressure':
+                cycle.pressure(kind, rod[i], now)
+            elif kind == 'joint_states':
                 stamp = int(js.stamp_ns[i])
-                v_est = velocity.update(js.values[i, 0], stamp * 1e-9 if stamp > 0 else now)
-                given = js.values.shape[1] > 1 and math.isfinite(js.values[i, 1])
-                v = js.values[i, 1] if given else v_est
-                supervisor.received(kind, now)
-            elif kind == 'target' and math.isfinite(target[i]):
-                f_d = clamp(target[i], limits)[0]
-        now = int(tick) * 1e-9
+                cycle.joint(js.values[i], stamp * 1e-9 if stamp > 0 else now, now)
+            elif kind == 'target':
+                cycle.target(target[i])
         if target is None and f_d_state is not None:
-            f_d = f_d_state[k]
-        decision = supervisor.decide(now)
-        f = force_from_pressures(p_head, p_rod, config.actuator)
+            cycle.f_d = f_d_state[k]
+        now = int(tick) * 1e-9
+        t = state['t'][k] if f_d_state is not None else now
+        rows.append(cycle.run(t, now, u_rec[k]))
+    return _result('sensors', rows)
+
+
+class _Cycle:
+    # The controller node's input handling and cycle (controller_node.py), without ROS.
+
+    def __init__(self, config, start_time=-math.inf):
+        self.config = config
+        self.model = QuasiStaticModel(config.actuator)
+        self.limits = self.model.force_limits()
+        self.controller = ForceController(config.controller, self.model)
+        self.velocity = VelocityEstimator(config.controller.period)
+        self.supervisor = Supervisor(config.sensor_timeout, armed=config.start_armed,
+                                     start_time=start_time)
+        self.p = {'head_pressure': math.nan, 'rod_pressure': math.nan}
+        self.v = 0.0
+        self.f_d = 0.0
+
+    def pressure(self, stream, value, now):
+        if math.isfinite(value):
+            self.p[stream] = absolute_to_gauge(value)
+            self.supervisor.received(stream, now)
+
+    def joint(self, values, t, now):
+        if not math.isfinite(values[0]):
+            return
+        given = len(values) > 1 and math.isfinite(values[1])
+        if self.config.lockstep:    # one sample per period: the node differences by T
+            v_est = self.velocity.update(values[0], None)
+        else:
+            if 'joint_states' in self.supervisor.stale(now):
+                self.velocity.reset()
+            v_est = self.velocity.update(values[0], t)
+        self.v = values[1] if given else v_est
+        self.supervisor.received('joint_states', now)
+
+    def target(self, value):
+        if math.isfinite(value):
+            self.f_d = clamp(value, self.limits)[0]
+
+    def run(self, t, now, u_recorded):
+        decision = self.supervisor.decide(now)
+        f = force_from_pressures(self.p['head_pressure'], self.p['rod_pressure'],
+                                 self.config.actuator)
         u, s = 0.0, None
         if decision.active:
             if decision.reset:
-                controller.reset()
+                self.controller.reset()
             try:
-                u = controller.step(f, f_d, v)
-                s = controller.state
+                u = self.controller.step(f, self.f_d, self.v)
+                s = self.controller.state
             except ValueError:
                 u = 0.0
-        t = state['t'][k] if f_d_state is not None else now
-        rows.append(_row(t, f_d, f, v, float(decision.active), u_rec[k], u, s))
+        return _row(t, self.f_d, f, self.v, float(decision.active), u_recorded, u, s)
+
+
+def _replay_lockstep_sensors(recording, config, state):
+    # Lockstep: cycle k runs on the sensor set stamped t_k (the node's _try_lockstep_step).
+    ticks = recording.series[STATE_TOPIC].t_ns
+    active = np.flatnonzero(state['active'] == 1.0)
+    start_time = state['t'][active[0]] if active.size else -math.inf
+    cycle = _Cycle(config, start_time)
+    by_stamp = {}
+    for topic, stream in SENSOR_TOPICS.items():
+        s = recording.series[topic]
+        for i in range(len(s)):
+            by_stamp.setdefault(int(s.stamp_ns[i]), {})[stream] = (s.values[i], s.t_ns[i])
+    target = recording.series[TARGET_TOPIC] if recording.has(TARGET_TOPIC) else None
+    rows = []
+    j = 0
+    for k in range(len(state['t'])):
+        t = state['t'][k]
+        found = by_stamp.get(int(round(t * 1e9)), {})
+        if len(found) < len(SENSOR_TOPICS):
+            rows.append(_row(t, state['f_d'][k], math.nan, math.nan, 0.0, state['u'][k],
+                             math.nan, None))
+            continue
+        for stream in ('head_pressure', 'rod_pressure'):
+            cycle.pressure(stream, found[stream][0][0], t)
+        cycle.joint(found['joint_states'][0], t, t)
+        if target is not None:
+            while j < len(target) and target.t_ns[j] <= ticks[k]:
+                cycle.target(target.values[j, 0])
+                j += 1
+        else:
+            cycle.f_d = state['f_d'][k]
+        rows.append(cycle.run(t, t, state['u'][k]))
     return _result('sensors', rows)
 
 

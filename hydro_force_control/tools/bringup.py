@@ -12,6 +12,11 @@ Examples::
 
     bringup --duration 10 --target 700
     bringup --scenario config/scenarios/E3.yaml --deadtime 0.3 --lockstep
+    bringup --scenario config/scenarios/E3.yaml --lockstep --record run_E3   # leaves a bag
+
+``--record DIR`` runs ``bag record`` (the package's topics, with the controller's parameters)
+as one more process, waits until it has subscribed before the run starts, and stops it after
+the nodes, so the bag holds the whole run.
 """
 
 import argparse
@@ -26,6 +31,7 @@ import sys
 import tempfile
 import time
 
+from hydro_force_control.bagio import BagError
 from hydro_force_control.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
                                            ros_arguments)
 from hydro_force_control.parameters import STATE_FIELDS, TRUTH_FIELDS
@@ -98,6 +104,31 @@ def start_nodes(arguments, extra_files=None, log_dir=None):
         if out is not None:
             out.close()
     return procs
+
+
+# Topics a recording must have subscribed before a run starts (the rest join when they can).
+RECORD_REQUIRED = ('/head_pressure', '/rod_pressure', '/joint_states', '/valve_command',
+                   '/valve_command_delayed', '/controller/state', '/plant/truth')
+
+
+def start_recorder(directory, log_dir=None):
+    """Start ``bag record -o directory`` (the package's topics) as a child process."""
+    from hydro_force_control.bagio import check_output_dir
+    check_output_dir(directory)
+    out = open(Path(log_dir) / 'bag_record.log', 'w') if log_dir is not None else None
+    proc = subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', 'record',
+                             '-o', str(directory)], env=os.environ.copy(),
+                            stdout=out if out else subprocess.DEVNULL,
+                            stderr=subprocess.STDOUT if out else None, start_new_session=True)
+    if out is not None:
+        out.close()
+    return proc
+
+
+def recorder_subscribed(node, topics=RECORD_REQUIRED, name='bag_recorder'):
+    """Return True when the recorder node has subscribed to every topic of ``topics``."""
+    return all(any(i.node_name == name for i in node.get_subscriptions_info_by_topic(t))
+               for t in topics)
 
 
 def stop_nodes(procs, timeout=10.0):
@@ -207,13 +238,14 @@ def build_trace(states, truths, period, lockstep, t0=0.0):
 
 
 def run(arguments, scenario=None, duration=None, target=None, lockstep=False, log_dir=None,
-        startup_timeout=20.0, progress=None):
+        startup_timeout=20.0, progress=None, record=None):
     """
     Run the graph and return ``(trace or None, metrics dict or None, exit codes)``.
 
     ``arguments``: launch arguments (name -> string). ``duration`` (s of sim/node time)
     defaults to the scenario's. ``target`` (N) is published once per 0.1 s when no scenario
-    profile is given.
+    profile is given. ``record``: a bag directory to record the run into (exit code under
+    ``bag_record``).
     """
     import rclpy
     from rclpy.context import Context
@@ -240,10 +272,28 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
     executor = SingleThreadedExecutor(context=context)
     recorder = Recorder(context)
     executor.add_node(recorder.node)
+    bag = None
+    if record is not None:
+        try:
+            bag = start_recorder(record, log_dir)
+        except Exception:
+            executor.remove_node(recorder.node)
+            recorder.node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            tmp.cleanup()
+            raise
     procs = start_nodes(arguments, extra, log_dir)
     period = scenario.controller.period if scenario is not None else 0.01
     try:
         deadline = time.monotonic() + startup_timeout
+        if bag is not None:
+            # The bag must hold the run from its first step: wait for the recorder.
+            while not recorder_subscribed(recorder.node):
+                executor.spin_once(timeout_sec=0.05)
+                if bag.poll() is not None:
+                    raise BringupError(f'the recorder exited (code {bag.returncode})')
+                if time.monotonic() > deadline:
+                    raise BringupError('the recorder did not subscribe to the topics')
         if lockstep:
             # Subscribe before the first step: state and truth are volatile topics.
             while not (recorder.ready() and recorder.start_client.service_is_ready()):
@@ -287,6 +337,8 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
             executor.spin_once(timeout_sec=0.01)
     finally:
         codes = stop_nodes(procs)
+        if bag is not None:
+            codes.update(stop_nodes({'bag_record': bag}))
         executor.remove_node(recorder.node)
         recorder.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
@@ -320,6 +372,7 @@ def _parser():
     p.add_argument('--target', type=float, help='constant target force to publish, N')
     p.add_argument('--trace-out', help='write the recorded trace as CSV')
     p.add_argument('--log-dir', help='write the output of each node to <dir>/<node>.log')
+    p.add_argument('--record', metavar='DIR', help='record the run into a bag (new directory)')
     for name, (default, text) in LAUNCH_ARGUMENTS.items():
         if name == 'lockstep':
             continue
@@ -345,10 +398,10 @@ def main(argv=None):
             args.duration = math.inf
         arguments = {k: getattr(args, k) for k in LAUNCH_ARGUMENTS if k != 'lockstep'}
         trace, metrics, codes = run(arguments, scenario, args.duration, args.target,
-                                    args.lockstep, args.log_dir)
+                                    args.lockstep, args.log_dir, record=args.record)
     except KeyboardInterrupt:
         return 0
-    except (BringupError, ValueError, OSError) as e:
+    except (BringupError, ValueError, OSError, BagError) as e:
         print(f'bringup: error: {e}', file=sys.stderr)
         return 2
     if args.trace_out:
@@ -358,6 +411,8 @@ def main(argv=None):
     if len(trace):
         summary['final_force_n'] = float(trace.f[-1])
         summary['final_target_n'] = float(trace.f_d[-1])
+    if args.record:
+        summary['bag'] = args.record
     if metrics is not None:
         summary['metrics'] = {k: v for k, v in metrics.items() if not isinstance(v, list)}
     print(json.dumps(summary, indent=2, default=str))
