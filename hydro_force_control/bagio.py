@@ -297,6 +297,8 @@ def raw_messages(path, topics=None):
     try:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
         qos = {c.id: list(getattr(c.ext, 'offered_qos_profiles', []) or []) for c in conns}
+        if not conns:   # rosbags reads every connection when given none
+            return
         try:
             for conn, t, data in reader.messages(connections=conns):
                 yield conn.topic, conn.msgtype, t, bytes(data), qos[conn.id]
