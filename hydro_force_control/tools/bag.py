@@ -321,8 +321,9 @@ def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
         if wait > 0:
             time.sleep(min(wait, 0.05))
             continue
-        if msg_due <= clock_due:
-            # Messages first: at equal times the node sees the data before the clock tick.
+        if msg_due <= clock_due and (n_clock > 0 or clock_pub is None):
+            # Messages first (after the first /clock, so that nothing is received at time 0):
+            # at equal times the node sees the data before the clock tick.
             t, topic, data = messages[i]
             pubs[topic].publish(data)
             counts[topic] += 1
