@@ -83,9 +83,15 @@ class Supervisor:
         return {s: (now - self._received[s]) if s in self._received else math.inf
                 for s in self.streams}
 
+    def is_stale(self, stream, now):
+        """Return True when ``stream`` is absent or older than ``sensor_timeout`` at ``now``."""
+        t = self._received.get(stream)
+        return t is None or not now - t <= self.sensor_timeout
+
     def stale(self, now):
         """Return the streams absent or older than ``sensor_timeout`` at ``now``."""
-        return tuple(s for s, age in self.ages(now).items() if not age <= self.sensor_timeout)
+        # Called every cycle: no intermediate dict.
+        return tuple(s for s in self.streams if self.is_stale(s, now))
 
     def decide(self, now):
         """Return the :class:`Decision` for a cycle at ``now`` (s)."""

@@ -11,14 +11,16 @@ closed (u = 0.0, ERROR on ``/diagnostics``) when sensor data is stale or absent;
 stamped by the plant instead of on the timer, so that a run reproduces ``simulate()``.
 """
 
+from array import array
 import math
 from typing import NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.controller import ControllerParams, ForceController
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
-from hydro_force_control.nodes.common import (ConfigError, diagnostic_array, ERROR, finite, OK,
-                                              ParameterGlue, qos, run, seconds,
+from hydro_force_control.nodes.common import (ConfigError, diagnostic_array,
+                                              drop_event_handlers, ERROR, finite, OK,
+                                              ParameterGlue, qos, QosWatch, run, seconds,
                                               stamp_nanoseconds, WARN)
 from hydro_force_control.parameters import (BRANCH_CODES, controller_specs, CONTROLLER_WIRING,
                                             dataclass_from_values, STATE_FIELDS)
@@ -100,13 +102,18 @@ class ControllerNode(Node):
                                  lambda m: self._on_pressure('rod_pressure', m), sensor_qos)
         self.create_subscription(JointState, 'joint_states', self._on_joint, sensor_qos)
         self.create_service(SetBool, '~/enable', self._on_enable)
+        # Built once and mutated each cycle (publish serializes at once, so reuse is safe).
+        self._u_msg = Float64()
         self._state_msg = Float64MultiArray()
         self._state_msg.layout.dim = [MultiArrayDimension(
             label=','.join(STATE_FIELDS), size=len(STATE_FIELDS), stride=len(STATE_FIELDS))]
+        self._state_data = array('d', bytes(8 * len(STATE_FIELDS)))
         self.timer = None
         if not self.lockstep:
             self.timer = self.create_timer(cfg.controller.period, self._tick)
-        self.create_timer(w['diagnostics_period'], self._publish_diagnostics)
+        self.create_timer(w['diagnostics_period'], self._on_diagnostics_timer)
+        drop_event_handlers(self)
+        self.qos_watch = QosWatch(self)
 
     # ------------------------------------------------------------------ inputs
     def _now(self):
@@ -154,7 +161,7 @@ class ControllerNode(Node):
                        f'{msg.velocity[0]!r}')
             return
         position = msg.position[0]
-        if not self.lockstep and 'joint_states' in self.supervisor.stale(self._now()):
+        if not self.lockstep and self.supervisor.is_stale('joint_states', self._now()):
             # Differencing across a gap would invent a velocity: start over.
             self.velocity.reset()
         if self.lockstep:
@@ -178,10 +185,14 @@ class ControllerNode(Node):
             self.supervisor.received(stream, self._now())
 
     def _try_lockstep_step(self):
-        stamps = {self._stamps.get(s) for s in self.supervisor.streams}
-        if len(stamps) != 1:
-            return
-        ns = stamps.pop()
+        # Runs once per complete set: all streams carry the same, new stamp.
+        stamps = self._stamps
+        ns = None
+        for s in self.supervisor.streams:
+            got = stamps.get(s)
+            if got is None or (ns is not None and got != ns):
+                return
+            ns = got
         if ns is None or ns <= self._last_step_ns:
             return
         self._last_step_ns = ns
@@ -242,7 +253,8 @@ class ControllerNode(Node):
                 u = 0.0
         elif decision.reason != getattr(self.last_decision, 'reason', None):
             self.get_logger().warning(f'valve closed (u = 0): {decision.reason}')
-        self.pub_u.publish(Float64(data=float(u)))
+        self._u_msg.data = float(u)
+        self.pub_u.publish(self._u_msg)
         self.last_u = u
         self._count(now, decision, u)
         self._publish_state(now, f, f_d, u, decision)
@@ -263,14 +275,21 @@ class ControllerNode(Node):
     def _publish_state(self, now, f, f_d, u, decision):
         s = self.controller.state
         active = decision.active
-        values = (now, f_d, f, u, self._v,
-                  s.v_x_raw if active else 0.0, s.v_x if active else 0.0, s.V_RE, s.V_D,
-                  BRANCH_CODES.get(s.branch, 0.0), s.bound_min, s.bound_max, float(s.limited),
-                  1.0 if active else 0.0, 1.0 if self.supervisor.armed else 0.0)
-        self._state_msg.data = [float(x) for x in values]
+        d = self._state_data
+        for i, x in enumerate((now, f_d, f, u, self._v,
+                               s.v_x_raw if active else 0.0, s.v_x if active else 0.0, s.V_RE,
+                               s.V_D, BRANCH_CODES.get(s.branch, 0.0), s.bound_min, s.bound_max,
+                               s.limited, 1.0 if active else 0.0,
+                               1.0 if self.supervisor.armed else 0.0)):
+            d[i] = x
+        self._state_msg.data = d
         self.pub_state.publish(self._state_msg)
 
     # ------------------------------------------------------------------ health
+    def _on_diagnostics_timer(self):
+        self.qos_watch.check()
+        self._publish_diagnostics()
+
     def _publish_diagnostics(self):
         now = self._now()
         if self._window_start is not None and now > self._window_start:

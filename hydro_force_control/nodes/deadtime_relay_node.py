@@ -13,12 +13,13 @@ Reports the measured delay (``~/measured_delay``, std_msgs/Float64 per release) 
 ``/diagnostics``.
 """
 
+import heapq
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.deadtime import delay_samples, DelayLine, TimedDelayQueue
-from hydro_force_control.nodes.common import (diagnostic_array, finite, OK, ParameterGlue, qos,
-                                              run, seconds, WARN)
+from hydro_force_control.nodes.common import (diagnostic_array, drop_event_handlers, finite, OK,
+                                              ParameterGlue, qos, QosWatch, run, seconds, WARN)
 from hydro_force_control.parameters import relay_specs
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -45,7 +46,10 @@ class DeadtimeRelayNode(Node):
         self.line = None
         if self.lockstep:
             self.line = DelayLine(delay_samples(cfg['deadtime'], cfg['period']))
-        self._timers = []
+        # Release times still to come (a heap; superseded or dropped entries only cause a
+        # wake-up that releases nothing). One timer, re-armed for the earliest of them.
+        self._due = []
+        self._armed_for = None
         self._last_now = -math.inf
         self._started = False
         self.received = 0
@@ -56,13 +60,18 @@ class DeadtimeRelayNode(Node):
         self.pub_delay = self.create_publisher(Float64, '~/measured_delay', qos('state'))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Float64, 'valve_command', self._on_command, qos('command'))
-        self.create_timer(cfg['diagnostics_period'], self._publish_diagnostics)
+        self._out_msg = Float64()
+        self._delay_msg = Float64()
+        self.release_timer = self.create_timer(1.0, self._on_timer, autostart=False)
+        self.create_timer(cfg['diagnostics_period'], self._on_diagnostics_timer)
+        drop_event_handlers(self)
+        self.qos_watch = QosWatch(self)
 
     def _now(self):
         now = seconds(self.get_clock().now())
         if now < self._last_now:
             # Sim time restarted: queued release times belong to the old timeline.
-            self._cancel_timers()
+            self._disarm()
             self.queue.clear()
             self.get_logger().warning('time jumped backwards: delay queue cleared')
         self._last_now = now
@@ -91,27 +100,40 @@ class DeadtimeRelayNode(Node):
         if self.queue.push(now, msg.data):
             self._release()
             return
-        # One one-shot timer per command: it fires at exactly the release time, not up to a
-        # polling period late.
-        timer = self.create_timer(self.queue.deadtime, lambda: None)
-        timer.callback = lambda t=timer: self._on_timer(t)
-        self._timers.append(timer)
+        heapq.heappush(self._due, now + self.queue.deadtime)
+        self._arm()
 
-    def _on_timer(self, timer):
-        timer.cancel()
+    def _arm(self):
+        # The release timer fires at exactly the earliest release time on the node clock (sim
+        # time honoured), not up to a polling period late; creating no timer per command keeps
+        # the executor's wait set small and never wakes it for bookkeeping.
+        if not self._due:
+            self._disarm()
+            return
+        due = self._due[0]
+        if due == self._armed_for:
+            return
+        self._armed_for = due
+        period_ns = max(1, math.ceil((due - seconds(self.get_clock().now())) * 1e9))
+        self.release_timer.timer_period_ns = period_ns
+        self.release_timer.reset()
+
+    def _disarm(self):
+        self._due.clear()
+        self._armed_for = None
+        self.release_timer.cancel()
+
+    def _on_timer(self):
+        self._armed_for = None
         self._release()
-        # Destroying a timer inside its own callback is unsafe; reap cancelled ones here.
-        keep = []
-        for t in self._timers:
-            if t.is_canceled() and t is not timer:
-                self.destroy_timer(t)
-            else:
-                keep.append(t)
-        self._timers = keep
-
-    def _cancel_timers(self):
-        for t in self._timers:
-            t.cancel()
+        now = self._last_now
+        due = self._due
+        while due and due[0] <= now:
+            heapq.heappop(due)
+        if due:
+            self._arm()
+        else:
+            self.release_timer.cancel()
 
     def _release(self):
         now = self._now()
@@ -119,11 +141,17 @@ class DeadtimeRelayNode(Node):
             self._publish(value)
             delay = self.queue.last_delay
             self.delays.append(delay)
-            self.pub_delay.publish(Float64(data=float(delay)))
+            self._delay_msg.data = float(delay)
+            self.pub_delay.publish(self._delay_msg)
 
     def _publish(self, value):
         self.released += 1
-        self.pub.publish(Float64(data=float(value)))
+        self._out_msg.data = float(value)
+        self.pub.publish(self._out_msg)
+
+    def _on_diagnostics_timer(self):
+        self.qos_watch.check()
+        self._publish_diagnostics()
 
     def _publish_diagnostics(self):
         self._apply_pending()

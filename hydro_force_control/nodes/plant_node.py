@@ -15,11 +15,13 @@ counting messages identifies the step: Float64 has no stamp), or after ``lockste
 with the held command (counted and reported). This is the order of ``simulate()``.
 """
 
+from array import array
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from hydro_force_control.nodes.common import (ConfigError, diagnostic_array, finite, OK,
-                                              ParameterGlue, qos, run, seconds, WARN)
+from hydro_force_control.nodes.common import (ConfigError, diagnostic_array,
+                                              drop_event_handlers, finite, OK, ParameterGlue,
+                                              qos, QosWatch, run, seconds, WARN)
 from hydro_force_control.parameters import (dataclass_from_values, plant_specs, PLANT_WIRING,
                                             TRUTH_FIELDS)
 from hydro_force_control.plant import HydraulicPlant, PlantParams
@@ -85,9 +87,15 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.sub_cmd = self.create_subscription(Float64, 'valve_command_delayed',
                                                 self._on_command, qos('command'))
+        # Messages built once and mutated per step (publish serializes at once).
         self._truth_msg = Float64MultiArray()
         self._truth_msg.layout.dim = [MultiArrayDimension(
             label=','.join(TRUTH_FIELDS), size=len(TRUTH_FIELDS), stride=len(TRUTH_FIELDS))]
+        self._truth_data = array('d', bytes(8 * len(TRUTH_FIELDS)))
+        self._head_msg = FluidPressure()
+        self._rod_msg = FluidPressure()
+        self._joint_msg = JointState(name=[JOINT_NAME], position=[0.0])
+        self._clock_msg = Clock()
         if self.lockstep:
             if self.get_parameter('use_sim_time').value:
                 raise ConfigError('the lockstep plant is the /clock source: use_sim_time must '
@@ -95,10 +103,14 @@ class PlantNode(Node):
             self.pub_clock = self.create_publisher(Clock, '/clock', qos('clock'))
             self._start_requested = w['lockstep_autostart']
             self.create_service(Trigger, '~/start', self._on_start)
-            self.create_timer(0.005, self._lockstep_watchdog)
+            # Polls for the peers and the step timeout only: coarse enough not to wake the
+            # stepping process often, fine enough for the timeout (>= 10 polls per timeout).
+            self.create_timer(min(0.05, w['lockstep_timeout'] / 10.0), self._lockstep_watchdog)
         else:
             self.create_timer(1.0 / w['sensor_rate'], self._tick)
-        self.create_timer(w['diagnostics_period'], self._publish_diagnostics)
+        self.create_timer(w['diagnostics_period'], self._on_diagnostics_timer)
+        drop_event_handlers(self)
+        self.qos_watch = QosWatch(self)
 
     # ------------------------------------------------------------------ command input
     def _on_command(self, msg):
@@ -181,7 +193,7 @@ class PlantNode(Node):
 
     def _publish_clock(self, t):
         ns = round(t * 1e9)
-        msg = Clock()
+        msg = self._clock_msg
         msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
         self.pub_clock.publish(msg)
         return msg.clock
@@ -194,12 +206,15 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ outputs
     def _publish_sensors(self, stamp):
         m = self.plant.measure()
-        for pub, p in ((self.pub_head, m.head_pressure), (self.pub_rod, m.rod_pressure)):
-            msg = FluidPressure(fluid_pressure=gauge_to_absolute(p))
-            msg.header.stamp = stamp
+        sec, nanosec = stamp.sec, stamp.nanosec
+        for pub, msg, p in ((self.pub_head, self._head_msg, m.head_pressure),
+                            (self.pub_rod, self._rod_msg, m.rod_pressure)):
+            msg.fluid_pressure = gauge_to_absolute(p)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             pub.publish(msg)
-        j = JointState(name=[JOINT_NAME], position=[m.position])
-        j.header.stamp = stamp
+        j = self._joint_msg
+        j.position[0] = m.position
+        j.header.stamp.sec, j.header.stamp.nanosec = sec, nanosec
         self.pub_joint.publish(j)
         self._publish_truth()
 
@@ -208,7 +223,10 @@ class PlantNode(Node):
         values = (tr.t, tr.hydraulic_force, tr.contact_force, tr.position, tr.velocity,
                   float(tr.in_contact), tr.spool, tr.pump_pressure, tr.head_pressure,
                   tr.rod_pressure, float(tr.at_relief), self.u)
-        self._truth_msg.data = [float(x) for x in values]
+        d = self._truth_data
+        for i, x in enumerate(values):
+            d[i] = x
+        self._truth_msg.data = d
         self.pub_truth.publish(self._truth_msg)
 
     def real_time_factor(self):
@@ -217,6 +235,10 @@ class PlantNode(Node):
             return 0.0
         wall = time.monotonic() - self._wall_start
         return self.k * self.period / wall if wall > 0 else 0.0
+
+    def _on_diagnostics_timer(self):
+        self.qos_watch.check()
+        self._publish_diagnostics()
 
     def _publish_diagnostics(self):
         level, message = OK, 'simulating'
