@@ -31,7 +31,7 @@ from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.parameters import dataclass_from_values, STATE_FIELDS, TRUTH_FIELDS
 from hydro_force_control.sensing import (absolute_to_gauge, force_from_pressures,
                                          VelocityEstimator)
-from hydro_force_control.supervisor import clamp, SENSOR_STREAMS, Supervisor
+from hydro_force_control.supervisor import clamp, Supervisor
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)

@@ -181,8 +181,8 @@ def test_reindex_recovers_the_flushed_part_of_a_killed_writers_bag(tmp_path):
     w = bagio.BagWriter(path)
     w.add_topic('/target_force', 'std_msgs/msg/Float64', [RELIABLE])
     for k in range(150):
-        w.write('/target_force', 1_000_000 * (k + 1), serialize('std_msgs/msg/Float64',
-                                                                 data=float(k)))
+        data = serialize('std_msgs/msg/Float64', data=float(k))
+        w.write('/target_force', 1_000_000 * (k + 1), data)
         if k == 99:
             w.flush()
     # "kill -9": copy what is on disk now, without close().

@@ -47,7 +47,7 @@ def _finish(proc, timeout=30.0):
 
 @pytest.fixture(scope='module')
 def lockstep_bag(tmp_path_factory):
-    """A 2 s lockstep run of the three nodes recorded by ``bringup --record``."""
+    """Record a 2 s lockstep run of the three nodes with ``bringup --record``."""
     tmp = tmp_path_factory.mktemp('ros_bags')
     scenario = tmp / 'short.yaml'
     scenario.write_text(

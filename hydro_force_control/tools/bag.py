@@ -183,7 +183,7 @@ class BagRecorder:
         result = self._params_future.result()
         from rcl_interfaces.srv import GetParameters
         if self._params_stage == 'list':
-            self._names = [n for n in result.result.names]
+            self._names = list(result.result.names)
             self._params_future = self._get.call_async(GetParameters.Request(names=self._names))
             self._params_stage = 'get'
             return
@@ -275,7 +275,7 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
     context = Context()
     rclpy.init(context=context, args=args)
     node = Node(PLAYER_NAME, context=context)
-    counts = {t: 0 for t in selected}
+    counts = dict.fromkeys(selected, 0)
     try:
         pubs = {t: node.create_publisher(classes[t], remap.get(t, t),
                                          _publisher_qos(selected[t][1])) for t in selected}
@@ -367,8 +367,8 @@ def _state_message(values, field_names):
     layout = T['std_msgs/msg/MultiArrayLayout'](dim=[T['std_msgs/msg/MultiArrayDimension'](
         label=','.join(field_names), size=len(field_names), stride=len(field_names))],
         data_offset=0)
-    msg = T['std_msgs/msg/Float64MultiArray'](layout=layout,
-                                               data=np.asarray(values, dtype=np.float64))
+    msg = T['std_msgs/msg/Float64MultiArray'](
+        layout=layout, data=np.asarray(values, dtype=np.float64))
     return ts.serialize_cdr(msg, 'std_msgs/msg/Float64MultiArray')
 
 
@@ -475,7 +475,7 @@ def _parser():
     r = sub.add_parser('record', help='record topics into a new bag (mcap, metadata v9)')
     r.add_argument('-o', '--output', required=True, help='bag directory (new or empty)')
     g = r.add_mutually_exclusive_group()
-    g.add_argument('--topics', nargs='+', help='topics to record (default: the package\'s)')
+    g.add_argument('--topics', nargs='+', help="topics to record (default: the package's)")
     g.add_argument('-a', '--all', action='store_true', help='record every visible topic')
     r.add_argument('--duration', type=float, help='stop after this many seconds (wall)')
     r.add_argument('--use-sim-time', action='store_true', help='timestamps from /clock')
@@ -505,7 +505,7 @@ def _parser():
     ex = sub.add_parser('export', help='the per-cycle trace as CSV')
     ex.add_argument('bag')
     ex.add_argument('--csv', required=True)
-    ri = sub.add_parser('reindex', help='rebuild a killed recorder\'s bag (mcap + metadata)')
+    ri = sub.add_parser('reindex', help="rebuild a killed recorder's bag (mcap + metadata)")
     ri.add_argument('bag')
     info = sub.add_parser('info', help='topics, types and counts of a bag')
     info.add_argument('bag')

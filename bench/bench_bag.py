@@ -1,0 +1,174 @@
+"""
+Bag benchmarks: record throughput without loss, offline replay speed.
+
+Run with ``python -m bench.bench_bag`` (``make bench`` sets the ROS environment).
+
+* record throughput: ``bag record`` (a separate process, raw subscriptions, reliable) records
+  the package's eight 100 Hz topics published by this process at 1x, 10x, 20x and 40x their
+  rates for a few seconds; printed: messages/s offered and recorded, and the loss;
+* offline replay speed: a simulated 22 s E3 run written as a bag (sensors, target, state),
+  decoded (:class:`bagio.Recording`) and replayed from the state topic (exact) and from the
+  sensor topics; printed: recorded seconds per wall second.
+"""
+
+from dataclasses import replace
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from hydro_force_control import bagio
+from hydro_force_control.parameters import STATE_FIELDS, TRUTH_FIELDS
+from hydro_force_control.sensing import gauge_to_absolute
+from hydro_force_control.simulation import Scenario, simulate
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORD_SECONDS = 3.0
+TOPIC_RATE = 100.0
+SPEEDUPS = (1, 10, 20, 40)
+
+
+def _publishers(node):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import FluidPressure, JointState
+    from std_msgs.msg import Float64, Float64MultiArray
+    q = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    p = FluidPressure(fluid_pressure=101325.0)
+    j = JointState(name=['cylinder'], position=[0.1])
+    st = Float64MultiArray(data=[0.5] * len(STATE_FIELDS))
+    tr = Float64MultiArray(data=[0.5] * len(TRUTH_FIELDS))
+    f = Float64(data=0.1)
+    return [(node.create_publisher(FluidPressure, 'head_pressure', q), p),
+            (node.create_publisher(FluidPressure, 'rod_pressure', q), p),
+            (node.create_publisher(JointState, 'joint_states', q), j),
+            (node.create_publisher(Float64MultiArray, 'controller/state', q), st),
+            (node.create_publisher(Float64MultiArray, 'plant/truth', q), tr),
+            (node.create_publisher(Float64, 'valve_command', q), f),
+            (node.create_publisher(Float64, 'valve_command_delayed', q), f),
+            (node.create_publisher(Float64, 'target_force', q), f)]
+
+
+def record_throughput():
+    """Print messages/s recorded without loss at multiples of the package's topic rates."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    context = Context()
+    rclpy.init(context=context, args=[])
+    node = Node('bench_bag_talker', context=context)
+    pubs = _publishers(node)
+    tmp = tempfile.mkdtemp(prefix='hfc_bench_bag_')
+    try:
+        for speed in SPEEDUPS:
+            out = Path(tmp) / f'x{speed}'
+            proc = subprocess.Popen(
+                [sys.executable, '-m', 'hydro_force_control.tools.bag', 'record', '-o',
+                 str(out), '--params-node', ''], env=os.environ.copy(),
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            end = time.monotonic() + 15.0
+            while time.monotonic() < end and not all(
+                    p.get_subscription_count() > 0 for p, _ in pubs):
+                time.sleep(0.05)
+            time.sleep(0.5)
+            period = 1.0 / (TOPIC_RATE * speed)
+            sent = 0
+            t0 = time.monotonic()
+            next_t = t0
+            while time.monotonic() - t0 < RECORD_SECONDS:
+                for p, m in pubs:
+                    p.publish(m)
+                sent += len(pubs)
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            wall = time.monotonic() - t0
+            time.sleep(1.0)
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)
+            info = bagio.bag_info(out)
+            got = sum(c for t, (_, c) in info['topics'].items()
+                      if t in bagio.PACKAGE_TOPICS and t != '/diagnostics')
+            print(f'record {speed:3d}x topic rates: offered {sent / wall:8.0f} msg/s, recorded '
+                  f'{got / wall:8.0f} msg/s, lost {sent - got:6d} of {sent}', flush=True)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        import shutil
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _write_sim_bag(path, trace):
+    ts = bagio.typestore()
+    T = ts.types
+    w = bagio.BagWriter(path)
+    for topic in ('/head_pressure', '/rod_pressure', '/joint_states', '/target_force',
+                  '/controller/state'):
+        w.add_topic(topic, bagio.PACKAGE_TOPICS[topic], [bagio.make_qos()])
+
+    def header(ns):
+        return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+            sec=ns // 10 ** 9, nanosec=ns % 10 ** 9), frame_id='')
+    layout = T['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    for k in range(len(trace)):
+        ns = 10 ** 9 + k * 10 ** 7 + 5 * 10 ** 6
+        for topic, p in (('/head_pressure', trace.p_h[k]), ('/rod_pressure', trace.p_r[k])):
+            w.write(topic, ns, ts.serialize_cdr(T['sensor_msgs/msg/FluidPressure'](
+                header=header(ns), fluid_pressure=gauge_to_absolute(p), variance=0.0),
+                'sensor_msgs/msg/FluidPressure'))
+        w.write('/joint_states', ns, ts.serialize_cdr(T['sensor_msgs/msg/JointState'](
+            header=header(ns), name=['cylinder'], position=np.array([trace.position[k]]),
+            velocity=np.array([]), effort=np.array([])), 'sensor_msgs/msg/JointState'))
+        w.write('/target_force', ns, ts.serialize_cdr(
+            T['std_msgs/msg/Float64'](data=float(trace.f_d[k])), 'std_msgs/msg/Float64'))
+        row = dict.fromkeys(STATE_FIELDS, 0.0)
+        row.update(t=(ns + 5 * 10 ** 6) * 1e-9, f_d=trace.f_d[k], f=trace.f[k],
+                   u=trace.u_cmd[k], v=trace.v_est[k], active=float(trace.active[k]))
+        w.write('/controller/state', ns + 5 * 10 ** 6 + 10 ** 5, ts.serialize_cdr(
+            T['std_msgs/msg/Float64MultiArray'](
+                layout=layout, data=np.array([row[n] for n in STATE_FIELDS])),
+            'std_msgs/msg/Float64MultiArray'))
+    w.close()
+
+
+def replay_speed():
+    """Print the offline replay speed (recorded seconds per wall second)."""
+    base = Scenario.from_yaml(str(ROOT / 'config' / 'scenarios' / 'E3.yaml'))
+    scenario = replace(base, deadtime=0.3)
+    trace = simulate(scenario)
+    seconds = len(trace) * scenario.controller.period
+    with tempfile.TemporaryDirectory(prefix='hfc_bench_replay_') as tmp:
+        path = Path(tmp) / 'e3'
+        _write_sim_bag(path, trace)
+        t0 = time.perf_counter()
+        rec = bagio.Recording(path)
+        decode = time.perf_counter() - t0
+        config = bagio.ReplayConfig(scenario.controller, scenario.actuator)
+        t0 = time.perf_counter()
+        exact = bagio.replay_state(rec, config)
+        state = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bagio.replay_sensors(rec, config)
+        sensors = time.perf_counter() - t0
+    n = sum(len(s) for s in rec.series.values())
+    du = float(np.max(np.abs(exact.u - trace.u_cmd)))
+    print(f'decode {n} messages ({seconds:.0f} s recorded): {decode:.2f} s '
+          f'({n / decode:.0f} msg/s)')
+    print(f'replay from ~/state:  {seconds / state:7.0f} recorded s per wall s '
+          f'({seconds / (decode + state):.0f} with decoding); max |u - u_recorded| = {du:g}')
+    print(f'replay from sensors:  {seconds / sensors:7.0f} recorded s per wall s '
+          f'({seconds / (decode + sensors):.0f} with decoding)')
+
+
+def main():
+    """Print the bag benchmarks."""
+    replay_speed()
+    record_throughput()
+
+
+if __name__ == '__main__':
+    main()
