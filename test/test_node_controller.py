@@ -234,3 +234,19 @@ def test_malformed_params_file_exits_nonzero_without_traceback(tmp_path):
     result = _run_controller('--params-file', str(bad))
     assert result.returncode != 0 and 'Traceback' not in result.stderr
     assert 'controller: error' in result.stderr
+
+
+def test_qos_event_handlers_are_replaced_by_a_periodic_incompatibility_check(ros):
+    from hydro_force_control.nodes.common import QosWatch
+    from rclpy.event_handler import EventHandler
+    node = ros.add(ControllerNode(context=ros.context))
+    assert not [w for w in node.waitables if isinstance(w, EventHandler)]
+    io = ros.node('qos_test_io')
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    io.create_publisher(Float64, 'target_force', best_effort)     # target_force is reliable
+    io.create_publisher(FluidPressure, 'head_pressure', best_effort)   # sensors: best effort
+    watch = QosWatch(node)
+    assert ros.spin_until(lambda: (watch.check(), watch.incompatible)[1] == 1, 5.0)
+    ros.spin_for(0.2)
+    watch.check()
+    assert watch.incompatible == 1      # reported once, and only the incompatible pair

@@ -128,3 +128,17 @@ def test_lockstep_refuses_a_deadtime_that_is_not_whole_periods(ros):
     rig = Rig(ros, deadtime=0.03, period=0.01, lockstep=True)
     result = rig.relay.set_parameters([Parameter('deadtime', value=0.035)])[0]
     assert not result.successful and 'whole number of periods' in result.reason
+
+
+def test_one_release_timer_serves_every_queued_command(ros):
+    rig = Rig(ros, deadtime=0.1)
+    timers = len(list(rig.relay.timers))
+    sent = {}
+    for i in range(1, 11):
+        sent[float(i)] = rig.send(float(i))
+        ros.spin_for(0.01)
+        assert len(list(rig.relay.timers)) == timers      # no timer created per command
+    assert ros.spin_until(lambda: len(rig.out) >= 11, 2.0)
+    for t_out, value in rig.out[1:]:
+        assert t_out - sent[value] == pytest.approx(0.1, abs=0.015)
+    assert rig.relay.release_timer.is_canceled()            # idle when nothing is queued
