@@ -126,7 +126,8 @@ def test_rosbags_bag_played_into_a_sim_time_controller_matches_offline_replay(
                            lambda m: rows.append(list(m.data)), RELIABLE)
     assert ros.spin_until(lambda: io.count_publishers('controller/state') > 0, 15.0), \
         processes.output(ctl)
-    player = _bag_cmd('play', str(path), '--clock', '1000', '--delay', '1.0')
+    player = _bag_cmd('play', str(path), '--clock', '1000', '--wait-for-subscribers', '15',
+                      '--delay', '0.5')
     try:
         end = time.monotonic() + 20.0
         while player.poll() is None and time.monotonic() < end:
@@ -141,6 +142,7 @@ def test_rosbags_bag_played_into_a_sim_time_controller_matches_offline_replay(
     assert json.loads(out)['published']['/joint_states'] == len(simulate(scenario))
     si = {n: i for i, n in enumerate(STATE_FIELDS)}
     live = np.array([r for r in rows if r[si['t']] > 0.0])
+    assert live.ndim == 2, f'no cycle on the played clock ({len(rows)} state messages)'
     ticks = np.round(live[:, si['t']] * 1e9).astype(np.int64)
     # The controller ticks on its 100 Hz timer on the /clock time: one cycle per 10 ms once
     # the clock runs (the first ticks follow the jump from 0 to the bag's start).
@@ -173,7 +175,7 @@ def test_recorder_stops_cleanly_and_a_killed_recorders_bag_is_reindexed(ros, tmp
                    '--params-node', '')
     timed = tmp_path / 'timed'
     rec2 = _bag_cmd('record', '-o', str(timed), '--topics', '/bag_test_chatter',
-                    '--duration', '4.0', '--params-node', '')
+                    '--duration', '8.0', '--params-node', '')
     try:
         assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 15.0)
         sent = 0
@@ -184,6 +186,9 @@ def test_recorder_stops_cleanly_and_a_killed_recorders_bag_is_reindexed(ros, tmp
             ros.spin_for(0.01)
         rec.send_signal(signal.SIGKILL)
         _finish(rec, 5.0)
+        # --duration (8 s from its start) covers the publishing, which begins once both
+        # recorders have subscribed.
+        assert rec2.poll() is None, 'the timed recorder ended before the publishing did'
         code, out, err = _finish(rec2)
     finally:
         for p in (rec, rec2):

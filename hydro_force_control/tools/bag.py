@@ -244,12 +244,14 @@ def _parse_remaps(remaps):
 
 
 def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, delay=0.0,
-         args=None):
+         args=None, wait_for_subscribers=0.0):
     """
     Publish a bag's messages with their recorded timing scaled by ``rate``; return counts.
 
     ``clock_hz`` also publishes ``/clock`` at that rate (wall) with the bag time (a recorded
     ``/clock`` is then not replayed). Messages are loaded into memory first.
+    ``wait_for_subscribers`` (s): first wait up to this long until every publisher (and
+    ``/clock``) has a matched subscriber (Fast DDS may take seconds to discover a participant).
     """
     import rclpy
     from rclpy.context import Context
@@ -283,6 +285,11 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         if clock_hz is not None:
             from rosgraph_msgs.msg import Clock
             clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10))
+        end = time.monotonic() + wait_for_subscribers
+        waiting = list(pubs.values()) + ([clock_pub] if clock_pub is not None else [])
+        while time.monotonic() < end and context.ok() and not all(
+                p.get_subscription_count() > 0 for p in waiting):
+            time.sleep(0.01)
         # Give late joiners the time to discover the publishers (ros2 bag play --delay).
         end = time.monotonic() + delay
         while time.monotonic() < end and context.ok():
@@ -491,6 +498,8 @@ def _parser():
     pl.add_argument('--remap', nargs='+', metavar='FROM:=TO')
     pl.add_argument('-d', '--delay', type=float, default=0.0,
                     help='wait this long (s) after creating the publishers')
+    pl.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
+                    help='first wait up to S s until every publisher has a subscriber')
     rp = sub.add_parser('replay', help='offline: recompute the commands with other parameters')
     rp.add_argument('bag')
     rp.add_argument('--params', nargs='+', default=[], metavar='YAML',
@@ -531,7 +540,7 @@ def main(argv=None):
             print(json.dumps({'bag': args.output, 'messages': counts}, indent=2))
         elif args.command == 'play':
             counts = play(args.bag, args.rate, args.clock, args.loop, args.topics, args.remap,
-                          args.delay, rcl_args)
+                          args.delay, rcl_args, args.wait_for_subscribers)
             print(json.dumps({'bag': args.bag, 'published': counts}, indent=2))
         elif args.command == 'replay':
             metrics = replay_command(args.bag, args.out, args.params, args.set, args.mode)
