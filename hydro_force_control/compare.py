@@ -32,10 +32,11 @@ from hydro_force_control.algorithms import make_controller
 from hydro_force_control.experiments import Experiment, run_experiment
 from hydro_force_control.hydraulics import QuasiStaticModel
 from hydro_force_control.plant import PlantParams
-from hydro_force_control.simulation import load_yaml, Scenario, SCENARIO_DIR
+from hydro_force_control.resources import config_dir
+from hydro_force_control.simulation import load_yaml, Scenario
 import numpy as np
 
-CONFIG_PATH = SCENARIO_DIR.parent / 'compare.yaml'
+CONFIG_PATH = config_dir() / 'compare.yaml'
 
 #: The paper's controller, the reference of the verdict.
 PAPER_LABEL = 'paper (36)'

@@ -20,7 +20,8 @@ from typing import Tuple
 
 from hydro_force_control.metrics import evaluate
 from hydro_force_control.plant import PlantParams
-from hydro_force_control.simulation import load_yaml, Scenario, SCENARIO_DIR, simulate
+from hydro_force_control.resources import scenario_dir
+from hydro_force_control.simulation import load_yaml, Scenario, simulate
 
 EXPERIMENT_IDS = ('E0', 'E1', 'E2', 'E3', 'E4', 'E5')
 
@@ -80,7 +81,7 @@ def with_plant_preset(experiment, preset):
 
 def experiment_path(exp_id):
     """Return the path of experiment ``exp_id`` (e.g. 'E3') in the package's scenarios."""
-    return SCENARIO_DIR / f'{exp_id}.yaml'
+    return scenario_dir() / f'{exp_id}.yaml'
 
 
 def _run_one(job):

@@ -7,10 +7,9 @@ launch on a Jazzy machine and a bringup on this one start the same nodes with th
 parameters.
 """
 
-from pathlib import Path
 from typing import NamedTuple
 
-PACKAGE = 'hydro_force_control'
+from hydro_force_control.resources import config_dir, PACKAGE  # noqa: F401 (launch uses it)
 
 
 class NodeEntry(NamedTuple):
@@ -50,23 +49,6 @@ LAUNCH_ARGUMENTS = {
     'plant_params': ('', 'Params file of the plant (default: the installed one)'),
     'deadtime_relay_params': ('', 'Params file of the relay (default: the installed one)'),
 }
-
-
-def source_config_dir():
-    """Return ``config/`` of the source tree (used when the package is not colcon-installed)."""
-    return Path(__file__).resolve().parents[1] / 'config'
-
-
-def config_dir():
-    """Return the installed share ``config/`` if there is one, else the source tree's."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = Path(get_package_share_directory(PACKAGE)) / 'config'
-        if installed.is_dir():
-            return installed
-    except (ImportError, LookupError, KeyError, ValueError):
-        pass
-    return source_config_dir()
 
 
 def parse_bool(text):

@@ -31,8 +31,6 @@ from hydro_force_control.sensing import (
 import numpy as np
 import yaml
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
-
 
 @dataclass(frozen=True)
 class TargetProfile:

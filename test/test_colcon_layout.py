@@ -84,3 +84,23 @@ def test_ament_index_finds_share_directory_with_config_and_launch(installed):
     assert any(str(p).startswith('config/scenarios') for p in expected)
     for rel in expected:
         assert (share / rel).is_file(), f'{rel} not installed'
+
+
+def test_installed_experiments_command_finds_its_scenario_files(installed, tmp_path):
+    # After a plain (non-symlink) build the Python package and config/ live apart; the
+    # experiment files must be found through the ament index, not next to the code.
+    site = next((installed / 'lib').glob('python3*/site-packages'))
+    assert not (site / 'config').exists()
+    env = os.environ.copy()
+    env['PYTHONPATH'] = str(site)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(installed), str(VENV_BIN.parent)])
+    env['MPLBACKEND'] = 'Agg'
+    out = subprocess.run([str(installed / 'lib' / PKG / 'experiments'), 'E0', '--out',
+                          str(tmp_path)], env=env, capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    code = ('import hydro_force_control.resources as r; print(r.scenario_dir())')
+    where = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                           text=True, timeout=60, cwd=tmp_path)
+    assert where.stdout.strip() == str(installed / 'share' / PKG / 'config' / 'scenarios')
+    assert (tmp_path / 'report.md').is_file() and (tmp_path / 'E0.png').is_file()
