@@ -265,8 +265,7 @@ def echo_main(argv):
     ``echo_tick``, while still taking the sensors and the target (as the controller does).
     """
     import rclpy
-    from hydro_force_control.nodes.common import drop_event_handlers, qos
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from hydro_force_control.nodes.common import qos
     from rclpy.node import Node
     from sensor_msgs.msg import FluidPressure, JointState
     from std_msgs.msg import Float64
@@ -296,6 +295,14 @@ def echo_main(argv):
             tick.data = node.get_clock().now().nanoseconds * 1e-9
             pub_tick.publish(tick)
         node.create_timer(PERIOD, on_timer)
+    return _spin_bare(node)
+
+
+def _spin_bare(node):
+    """Spin a bare floor node as the package's nodes spin (no QoS event handlers); return 0."""
+    import rclpy
+    from hydro_force_control.nodes.common import drop_event_handlers
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     drop_event_handlers(node)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -320,8 +327,7 @@ def ring_main(role, steps):
     Default nodes (parameter services on) without QoS event handlers, like the package's nodes.
     """
     import rclpy
-    from hydro_force_control.nodes.common import drop_event_handlers, qos
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from hydro_force_control.nodes.common import qos
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
@@ -391,17 +397,7 @@ def ring_main(role, steps):
     else:
         pub = node.create_publisher(Float64, 'valve_command_delayed', qos('command'))
         node.create_subscription(Float64, 'valve_command', pub.publish, qos('command'))
-    drop_event_handlers(node)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return _spin_bare(node)
 
 
 def bench_lockstep_floor(steps=1000):

@@ -907,25 +907,17 @@ def recording_trace(recording):
             col = tr.values[np.maximum(src, 0), ti[field]].astype(float)
             col[src < 0] = np.nan
             cols[name] = col
-    for topic, name in (('/head_pressure', 'p_h'), ('/rod_pressure', 'p_r')):
+    # The latest sample of each topic before every controller cycle (nan before the first).
+    for topic, name, convert in (('/head_pressure', 'p_h', absolute_to_gauge),
+                                 ('/rod_pressure', 'p_r', absolute_to_gauge),
+                                 ('/joint_states', 'position', np.copy),
+                                 ('/valve_command_delayed', 'u_applied', np.copy)):
         if name not in cols and recording.has(topic):
             s = recording.series[topic]
             i = _latest_before(s.t_ns, t_state)
-            col = absolute_to_gauge(s.values[np.maximum(i, 0), 0])
+            col = convert(s.values[np.maximum(i, 0), 0])
             col[i < 0] = np.nan
             cols[name] = col
-    if 'position' not in cols and recording.has('/joint_states'):
-        s = recording.series['/joint_states']
-        i = _latest_before(s.t_ns, t_state)
-        col = s.values[np.maximum(i, 0), 0].copy()
-        col[i < 0] = np.nan
-        cols['position'] = col
-    if 'u_applied' not in cols and recording.has('/valve_command_delayed'):
-        s = recording.series['/valve_command_delayed']
-        i = _latest_before(s.t_ns, t_state)
-        col = s.values[np.maximum(i, 0), 0].copy()
-        col[i < 0] = np.nan
-        cols['u_applied'] = col
     arrays = {}
     for name in TRACE_FIELDS:
         col = np.asarray(cols.get(name, nan), dtype=float)
