@@ -35,7 +35,7 @@ bench: venv
 	@$(ROS_ENV) $(PY) -m bench
 
 experiments: venv
-	@$(ROS_ENV) $(PY) -m hydro_force_control.experiments all --out out/experiments
+	@$(ROS_ENV) $(PY) -m hydro_force_control.study.experiments all --out out/experiments
 
 # The closed loop over DDS: three node processes, stabilizer on, 0.3 s software deadtime,
 # the E3 step profile in real time; prints the run's metrics as JSON.
@@ -45,7 +45,7 @@ bringup: venv
 
 # Rewrite the README's parameter tables from the code's declarations.
 readme-params: venv
-	@$(PY) -c "import re, pathlib; from hydro_force_control.parameters import \
+	@$(PY) -c "import re, pathlib; from hydro_force_control.ros.parameters import \
 	render_parameter_tables as r; p = pathlib.Path('README.md'); s = p.read_text(); \
 	a, b = '<!-- params:start -->', '<!-- params:end -->'; \
 	p.write_text(s[:s.index(a) + len(a)] + '\n' + r().strip() + '\n' + s[s.index(b):])"

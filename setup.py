@@ -9,13 +9,13 @@ PACKAGE = 'hydro_force_control'
 # One console script per executable; `ros2 run hydro_force_control <name>` finds them in
 # lib/hydro_force_control (see setup.cfg).
 CONSOLE_SCRIPTS = [
-    'controller = hydro_force_control.nodes.controller_node:main',
-    'plant = hydro_force_control.nodes.plant_node:main',
-    'deadtime_relay = hydro_force_control.nodes.deadtime_relay_node:main',
+    'controller = hydro_force_control.ros.nodes.controller_node:main',
+    'plant = hydro_force_control.ros.nodes.plant_node:main',
+    'deadtime_relay = hydro_force_control.ros.nodes.deadtime_relay_node:main',
     'bringup = hydro_force_control.tools.bringup:main',
     'bag = hydro_force_control.tools.bag:main',
     'tune = hydro_force_control.tools.tune:main',
-    'experiments = hydro_force_control.experiments:main',
+    'experiments = hydro_force_control.study.experiments:main',
     'version = hydro_force_control.tools.version:main',
 ]
 

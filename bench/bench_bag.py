@@ -20,10 +20,10 @@ import sys
 import tempfile
 import time
 
-from hydro_force_control import bagio
-from hydro_force_control.parameters import STATE_FIELDS, TRUTH_FIELDS
+from hydro_force_control.bag import bagio
+from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
 from hydro_force_control.sensing import gauge_to_absolute
-from hydro_force_control.simulation import Scenario, simulate
+from hydro_force_control.sim.simulation import Scenario, simulate
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -31,8 +31,8 @@ import subprocess
 import sys
 import time
 
-from hydro_force_control.nodegraph import NODES, ros_arguments
-from hydro_force_control.parameters import STATE_FIELDS
+from hydro_force_control.ros.nodegraph import NODES, ros_arguments
+from hydro_force_control.ros.parameters import STATE_FIELDS
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import numpy as np
 
@@ -82,7 +82,7 @@ def _percentiles(x):
 
 class _Io:
     def __init__(self, context):
-        from hydro_force_control.nodes.common import drop_event_handlers
+        from hydro_force_control.ros.nodes.common import drop_event_handlers
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import FluidPressure, JointState
@@ -241,7 +241,7 @@ def bench_relay(executor, io, deadtime=0.3):
 
 def bench_lockstep(duration=10.0, deadtime=0.3):
     """Return the lockstep real-time factor of an E3-like run (stabilizer, 0.3 s deadtime)."""
-    from hydro_force_control.simulation import Scenario, TargetProfile
+    from hydro_force_control.sim.simulation import Scenario, TargetProfile
     from hydro_force_control.tools import bringup
     scenario = replace(Scenario(), deadtime=deadtime, duration=duration, start_time=0.5,
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 5.0]))
@@ -265,7 +265,7 @@ def echo_main(argv):
     ``echo_tick``, while still taking the sensors and the target (as the controller does).
     """
     import rclpy
-    from hydro_force_control.nodes.common import qos
+    from hydro_force_control.ros.nodes.common import qos
     from rclpy.node import Node
     from sensor_msgs.msg import FluidPressure, JointState
     from std_msgs.msg import Float64
@@ -301,7 +301,7 @@ def echo_main(argv):
 def _spin_bare(node):
     """Spin a bare floor node as the package's nodes spin (no QoS event handlers); return 0."""
     import rclpy
-    from hydro_force_control.nodes.common import drop_event_handlers
+    from hydro_force_control.ros.nodes.common import drop_event_handlers
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     drop_event_handlers(node)
     executor = SingleThreadedExecutor()
@@ -327,7 +327,7 @@ def ring_main(role, steps):
     Default nodes (parameter services on) without QoS event handlers, like the package's nodes.
     """
     import rclpy
-    from hydro_force_control.nodes.common import qos
+    from hydro_force_control.ros.nodes.common import qos
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock

@@ -17,7 +17,7 @@ def param(default, description, unit, lo=0.0, hi=INF, lo_open=True):
     Declare a dataclass field with the metadata that drives ROS parameters and docs.
 
     ``lo``/``hi`` bound the value (``lo`` exclusive when ``lo_open``); the metadata is read by
-    ``hydro_force_control.parameters`` to declare node parameters and render the README table.
+    ``hydro_force_control.ros.parameters`` to declare node parameters and render the README table.
     """
     return field(default=default, metadata={
         'description': description, 'unit': unit, 'min': lo, 'max': hi, 'min_open': lo_open})

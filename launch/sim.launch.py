@@ -1,13 +1,13 @@
 """
 Launch the simulation graph (controller, deadtime relay, plant) on ROS 2 Jazzy.
 
-Built from the same node table as the ``bringup`` tool (``hydro_force_control.nodegraph``)::
+Built from the same node table as the ``bringup`` tool (``hydro_force_control.ros.nodegraph``)::
 
     ros2 launch hydro_force_control sim.launch.py deadtime:=0.3 environment:=steel
     ros2 launch hydro_force_control sim.launch.py lockstep:=true
 """
 
-from hydro_force_control.nodegraph import (LAUNCH_ARGUMENTS, NODES, PACKAGE,
+from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, PACKAGE,
                                            parameter_overrides, params_file)
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction

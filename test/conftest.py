@@ -15,9 +15,9 @@ import time
 import pytest
 
 NODE_MODULES = {
-    'controller': 'hydro_force_control.nodes.controller_node',
-    'plant': 'hydro_force_control.nodes.plant_node',
-    'deadtime_relay': 'hydro_force_control.nodes.deadtime_relay_node',
+    'controller': 'hydro_force_control.ros.nodes.controller_node',
+    'plant': 'hydro_force_control.ros.nodes.plant_node',
+    'deadtime_relay': 'hydro_force_control.ros.nodes.deadtime_relay_node',
 }
 
 

@@ -3,7 +3,7 @@ Record, play, replay, plot and export rosbag2 bags of the package's topics (no r
 
 Bags are rosbag2 directories (storage mcap, metadata version 9) that ``ros2 bag`` on a Jazzy
 install reads and plays; ``record`` and ``play`` are rclpy nodes, everything else is offline
-(:mod:`hydro_force_control.bagio`). Usable as ``ros2 run hydro_force_control bag ...``.
+(:mod:`hydro_force_control.bag.bagio`). Usable as ``ros2 run hydro_force_control bag ...``.
 
 Examples::
 
@@ -27,8 +27,8 @@ import sys
 import tempfile
 import time
 
-from hydro_force_control import bagio
-from hydro_force_control.bagio import BagError
+from hydro_force_control.bag import bagio
+from hydro_force_control.bag.bagio import BagError
 import numpy as np
 
 RECORDER_NAME = 'bag_recorder'

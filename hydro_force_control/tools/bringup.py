@@ -1,7 +1,7 @@
 """
 Start the simulation graph (controller, deadtime relay, plant) without ros2 launch.
 
-The same node table as ``launch/sim.launch.py`` (:mod:`hydro_force_control.nodegraph`): every
+The same node table as ``launch/sim.launch.py`` (:mod:`hydro_force_control.ros.nodegraph`): every
 node runs as its own process with its params file and the launch-argument overrides. With
 ``--scenario`` the scenario's controller, actuator, plant and deadtime are written into
 params files for the nodes, the target profile is published (real time) or evaluated by the
@@ -31,10 +31,10 @@ import sys
 import tempfile
 import time
 
-from hydro_force_control.bagio import BagError
-from hydro_force_control.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
+from hydro_force_control.bag.bagio import BagError
+from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
                                            ros_arguments)
-from hydro_force_control.parameters import STATE_FIELDS, TRUTH_FIELDS
+from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
 import yaml
 
 
@@ -113,7 +113,7 @@ RECORD_REQUIRED = ('/head_pressure', '/rod_pressure', '/joint_states', '/valve_c
 
 def start_recorder(directory, log_dir=None):
     """Start ``bag record -o directory`` (the package's topics) as a child process."""
-    from hydro_force_control.bagio import check_output_dir
+    from hydro_force_control.bag.bagio import check_output_dir
     check_output_dir(directory)
     out = open(Path(log_dir) / 'bag_record.log', 'w') if log_dir is not None else None
     proc = subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', 'record',
@@ -197,7 +197,7 @@ def build_trace(states, truths, period, lockstep, t0=0.0):
     truth received before it, and t is relative to ``t0`` (node-clock seconds).
     """
     import numpy as np
-    from hydro_force_control.simulation import Trace
+    from hydro_force_control.sim.simulation import Trace
     si = {n: i for i, n in enumerate(STATE_FIELDS)}
     ti = {n: i for i, n in enumerate(TRUTH_FIELDS)}
     by_step = {}
@@ -349,7 +349,7 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
     if scenario is not None:
         if lockstep:
             trace = _first_steps(trace, int(round(duration / period)))
-        from hydro_force_control.metrics import evaluate
+        from hydro_force_control.study.metrics import evaluate
         try:
             metrics = evaluate(trace, scenario)
         except ValueError as e:     # e.g. a run too short for a plateau's steady window
@@ -359,7 +359,7 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
 
 
 def _first_steps(trace, n):
-    from hydro_force_control.simulation import Trace
+    from hydro_force_control.sim.simulation import Trace
     return Trace(**{f.name: getattr(trace, f.name)[:n] for f in fields(Trace)})
 
 
@@ -386,12 +386,12 @@ def main(argv=None):
     scenario = None
     try:
         if args.scenario:
-            from hydro_force_control.simulation import Scenario
+            from hydro_force_control.sim.simulation import Scenario
             scenario = Scenario.from_yaml(args.scenario)
             if args.deadtime:
                 scenario = replace(scenario, deadtime=float(args.deadtime))
             if args.environment:
-                from hydro_force_control.plant import PlantParams
+                from hydro_force_control.sim.plant import PlantParams
                 scenario = replace(scenario, plant=PlantParams.preset(
                     args.preset or 'paper_lab', environment=args.environment))
         if scenario is None and args.duration is None:

@@ -1,0 +1,1 @@
+"""rosbag2 files of the package's topics: storage, decoding, replay (no rclpy at import)."""

@@ -1,0 +1,286 @@
+"""
+Glue shared by the three nodes: main(), parameter declaration and validation, QoS, diagnostics.
+
+Every node declares its rows of :mod:`hydro_force_control.ros.parameters` through
+:class:`ParameterGlue`, which validates a whole candidate set (current values plus the change)
+with the node's own builder, the same dataclass constructors the offline code uses, and hands
+accepted changes to the node to apply at its next cycle boundary.
+"""
+
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from hydro_force_control.ros.parameters import QOS
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+_PARAM_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+                bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+
+_RCLError = _rclpy.RCLError
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+
+
+class ConfigError(Exception):
+    """A node's configuration is invalid; main() prints it on one line and exits non-zero."""
+
+
+def qos(kind):
+    """Return the QoSProfile of a topic class of ``parameters.QOS``."""
+    q = QOS[kind]
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=q['depth'],
+        reliability=(ReliabilityPolicy.RELIABLE if q['reliability'] == 'reliable'
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if q.get('durability') == 'transient_local'
+                    else DurabilityPolicy.VOLATILE))
+
+
+def descriptor(spec):
+    """Return the ParameterDescriptor of a :class:`~hydro_force_control.ros.parameters.ParamSpec`."""
+    unit = '' if spec.unit in ('', '1') else f' [{spec.unit}]'
+    d = ParameterDescriptor(description=spec.description + unit, type=_PARAM_TYPES[spec.type],
+                            read_only=spec.read_only)
+    if spec.type is float:
+        # Open lower bounds cannot be expressed in a FloatingPointRange; the builder checks them.
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
+                                                     to_value=float(spec.max), step=0.0)]
+        if spec.min_open:
+            d.additional_constraints = f'> {spec.min:g}'
+    elif spec.type is int:
+        d.integer_range = [IntegerRange(from_value=int(max(spec.min, -2 ** 63)),
+                                        to_value=int(min(spec.max, 2 ** 63 - 1)), step=1)]
+    return d
+
+
+class ParameterGlue:
+    """
+    Declare a node's parameter rows, validate changes atomically and queue accepted ones.
+
+    ``build(values)`` takes ``{name: value}`` for every row and returns the node's configuration
+    object, raising ``ValueError`` for invalid values; it runs at startup (raising
+    :class:`ConfigError`) and for every runtime change (refusing it with the message). Accepted
+    changes are kept in ``pending`` until the node calls :meth:`take_pending` at a cycle
+    boundary.
+    """
+
+    def __init__(self, node, specs, build):
+        self.node = node
+        self.specs = {s.name: s for s in specs}
+        self.values = {}
+        for s in specs:
+            try:
+                p = node.declare_parameter(s.name, s.default, descriptor(s))
+            except ParameterException as e:
+                raise ConfigError(f'parameter {s.name}: {e}') from None
+            self.values[s.name] = p.value
+        for name, value in self.values.items():
+            self._check_open(name, value)
+        build = build if build is not None else dict
+        self._build = build
+        try:
+            self.config = build(dict(self.values))
+        except ValueError as e:
+            raise ConfigError(f'invalid parameters: {e}') from None
+        self.pending = None
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def _check_open(self, name, value):
+        s = self.specs[name]
+        if s.type in (float, int) and s.min_open and not value > s.min:
+            raise ConfigError(f'parameter {name} must be > {s.min:g}, got {value!r}')
+
+    def _on_set(self, params):
+        # Validation only: parameters this node does not own (use_sim_time) pass through.
+        candidate = dict(self.values)
+        for p in params:
+            if p.name not in self.specs:
+                continue
+            s = self.specs[p.name]
+            value = p.value
+            if s.type in (float, int) and isinstance(value, (int, float)) \
+                    and not isinstance(value, bool):
+                if not math.isfinite(value):
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} must be finite, got {value!r}')
+                if s.min_open and not value > s.min:
+                    return SetParametersResult(
+                        successful=False, reason=f'{p.name} must be > {s.min:g}, got {value!r}')
+            candidate[p.name] = value
+        try:
+            self._candidate_config = self._build(candidate)
+        except (ValueError, TypeError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self._candidate_values = candidate
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params):
+        if not any(p.name in self.specs for p in params):
+            return
+        self.values = self._candidate_values
+        self.config = self._candidate_config
+        self.pending = self.config
+
+    def take_pending(self):
+        """Return the configuration accepted since the last call, or None."""
+        pending, self.pending = self.pending, None
+        return pending
+
+
+def drop_event_handlers(node):
+    """
+    Take the node's QoS event handlers out of its executor's wait set; return how many.
+
+    rclpy attaches two event handlers (incompatible QoS, incompatible type) to every publisher
+    and subscription, and the executor rebuilds its wait set with all of them on every wake-up:
+    on a 100 Hz node with a dozen endpoints that is about a third of the executor's time per
+    message. :class:`QosWatch` replaces the one warning they give, once per second.
+    """
+    count = 0
+    for entity in list(node.publishers) + list(node.subscriptions):
+        handlers, entity.event_handlers = list(entity.event_handlers), []
+        for h in handlers:
+            node.remove_waitable(h)
+            h.destroy()
+            count += 1
+    return count
+
+
+class QosWatch:
+    """
+    Warn once per peer endpoint whose QoS cannot match one of the node's topics.
+
+    A cheap periodic replacement for rclpy's per-endpoint incompatible-QoS event handlers
+    (see :func:`drop_event_handlers`): :meth:`check` asks the ROS graph, so call it at the
+    diagnostics rate, not per message. ``incompatible`` counts the endpoints found.
+    """
+
+    def __init__(self, node):
+        self.node = node
+        self._warned = set()
+        self.incompatible = 0
+
+    def check(self):
+        """Compare every peer of the node's publishers and subscriptions; warn about new ones."""
+        node = self.node
+        pairs = [(s.topic_name, s.qos_profile, node.get_publishers_info_by_topic, 'publisher',
+                  False) for s in node.subscriptions]
+        pairs += [(p.topic_name, p.qos_profile, node.get_subscriptions_info_by_topic,
+                   'subscription', True) for p in node.publishers]
+        for topic, ours, peers, kind, we_publish in pairs:
+            try:
+                infos = peers(topic)
+            except Exception:   # the graph can be unavailable during shutdown
+                continue
+            for info in infos:
+                pub, sub = (ours, info.qos_profile) if we_publish else (info.qos_profile, ours)
+                reason = _incompatibility(pub, sub)
+                if not reason:
+                    continue
+                key = (topic, kind, info.node_namespace, info.node_name, tuple(info.endpoint_gid))
+                if key in self._warned:
+                    continue
+                self._warned.add(key)
+                self.incompatible += 1
+                node.get_logger().warning(
+                    f'{kind} of {info.node_namespace.rstrip("/")}/{info.node_name} on '
+                    f"'{topic}' has incompatible QoS; no messages will pass: {reason}")
+
+
+def _incompatibility(pub, sub):
+    # The two request/offer mismatches that silently drop every message here (the graph reports
+    # unset deadline/liveliness as durations, so rclpy's full check gives false alarms).
+    if (pub.reliability == ReliabilityPolicy.BEST_EFFORT
+            and sub.reliability == ReliabilityPolicy.RELIABLE):
+        return 'best-effort publisher, reliable subscription'
+    if (pub.durability == DurabilityPolicy.VOLATILE
+            and sub.durability == DurabilityPolicy.TRANSIENT_LOCAL):
+        return 'volatile publisher, transient-local subscription'
+    return ''
+
+
+def seconds(time):
+    """Return an rclpy Time as float seconds."""
+    return time.nanoseconds * 1e-9
+
+
+def stamp_seconds(stamp):
+    """Return a builtin_interfaces/Time as float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_nanoseconds(stamp):
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def diagnostic_array(node, name, level, message, values):
+    """Return a DiagnosticArray with one status; ``values`` is ``{key: value}``."""
+    msg = DiagnosticArray()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    status = DiagnosticStatus(level=level, name=name, message=message,
+                              hardware_id=node.get_fully_qualified_name())
+    status.values = [KeyValue(key=k, value=_text(v)) for k, v in values.items()]
+    msg.status = [status]
+    return msg
+
+
+def _text(value):
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def finite(*values):
+    """Return True when every value is a finite number."""
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+def run(node_class, args=None, name=None):
+    """
+    Run ``node_class()`` on a SingleThreadedExecutor until SIGINT/SIGTERM; return an exit code.
+
+    0 on a signal or an external shutdown; 2 with a one-line message (no traceback) when the
+    arguments, the params file or the parameters are invalid.
+    """
+    exe = name or node_class.__name__
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except Exception as e:    # rcl parse errors (malformed/missing params file) are RCLError
+        print(f'{exe}: error: invalid arguments or params file: {_one_line(e)}', file=sys.stderr)
+        return 2
+    node = None
+    try:
+        node = node_class()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except _RCLError:
+        # SIGTERM shuts the context down from the signal handler; a callback in flight then
+        # fails to publish. That is a clean stop, not an error.
+        if rclpy.ok():
+            raise
+    except (ConfigError, ParameterException) as e:
+        print(f'{exe}: error: {_one_line(e)}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _one_line(e):
+    text = ' '.join(str(e).split())
+    return text if text else type(e).__name__

@@ -1,0 +1,265 @@
+"""
+Plant node: the simulated hydraulic actuator (:class:`HydraulicPlant`) behind ROS topics.
+
+Subscribes ``valve_command_delayed`` (std_msgs/Float64, applied as a zero-order hold until the
+next one). Publishes ``head_pressure`` and ``rod_pressure`` (sensor_msgs/FluidPressure, ABSOLUTE
+Pa: the plant's gauge pressure + 101325 Pa, as the message defines), ``joint_states``
+(sensor_msgs/JointState, joint ``cylinder``: encoder position only, so the controller
+differences it as ``simulate()`` does) at ``sensor_rate``, and ``~/truth``
+(std_msgs/Float64MultiArray, ``parameters.TRUTH_FIELDS``: forces, motion, spool, relief).
+
+Lockstep (``lockstep: true``): the plant owns ``/clock``. Step k publishes ``/clock`` = t_k = k T,
+then the sensors stamped t_k; it advances T only when the k-th command has arrived on
+``valve_command_delayed`` (the relay forwards exactly one command per controller cycle, so
+counting messages identifies the step: Float64 has no stamp), or after ``lockstep_timeout``
+with the held command (counted and reported). This is the order of ``simulate()``.
+"""
+
+from array import array
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
+                                              drop_event_handlers, finite, OK, ParameterGlue,
+                                              qos, QosWatch, run, seconds, WARN)
+from hydro_force_control.ros.parameters import (dataclass_from_values, plant_specs, PLANT_WIRING,
+                                            TRUTH_FIELDS)
+from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
+from hydro_force_control.sensing import gauge_to_absolute
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
+
+DIAGNOSTIC_NAME = 'hydro_force_control: plant'
+_WIRING = tuple(s.name for s in PLANT_WIRING if s.name != 'preset')
+JOINT_NAME = 'cylinder'
+# Longest interval integrated in one real-time tick: after a stall the plant does not jump.
+MAX_REAL_TIME_STEP = 0.1
+
+
+def _select(values):
+    try:
+        return PlantParams.preset(values['preset'], environment=values['environment'])
+    except (ValueError, TypeError) as e:
+        raise ValueError(str(e)) from None
+
+
+class PlantNode(Node):
+    """Run the plant in real time on the node clock, or in lockstep as the clock source."""
+
+    def __init__(self, **kwargs):
+        super().__init__('plant', **kwargs)
+        selectors = plant_specs()[:2]
+        sel = ParameterGlue(self, selectors, _select)
+        preset = sel.config
+        # Physical parameters are fixed for a run (a running integration cannot change its
+        # model consistently); the wiring keeps its own read-only flags.
+        rows = [s if s.name in _WIRING else s._replace(read_only=True)
+                for s in plant_specs(sel.values['preset'], sel.values['environment'])[2:]]
+        self.glue = ParameterGlue(self, rows, lambda v: (
+            dataclass_from_values(preset, v), {k: v[k] for k in _WIRING}))
+        self.params, self.wiring = self.glue.config
+        w = self.wiring
+        self.plant = HydraulicPlant(self.params)
+        self.lockstep = w['lockstep']
+        self.period = w['lockstep_period']
+        self.u = 0.0
+        self.commands = 0
+        self.invalid_commands = 0
+        self.k = 0
+        self.timeouts = 0
+        self.finished = False
+        self._started = False
+        self._matched_at = None
+        self._deadline = None
+        self._wall_start = None
+        self._last_tick = None
+
+        self.pub_head = self.create_publisher(FluidPressure, 'head_pressure',
+                                              qos('sensor_publisher'))
+        self.pub_rod = self.create_publisher(FluidPressure, 'rod_pressure',
+                                             qos('sensor_publisher'))
+        self.pub_joint = self.create_publisher(JointState, 'joint_states',
+                                               qos('sensor_publisher'))
+        self.pub_truth = self.create_publisher(Float64MultiArray, '~/truth', qos('state'))
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.sub_cmd = self.create_subscription(Float64, 'valve_command_delayed',
+                                                self._on_command, qos('command'))
+        # Messages built once and mutated per step (publish serializes at once).
+        self._truth_msg = Float64MultiArray()
+        self._truth_msg.layout.dim = [MultiArrayDimension(
+            label=','.join(TRUTH_FIELDS), size=len(TRUTH_FIELDS), stride=len(TRUTH_FIELDS))]
+        self._truth_data = array('d', bytes(8 * len(TRUTH_FIELDS)))
+        self._head_msg = FluidPressure()
+        self._rod_msg = FluidPressure()
+        self._joint_msg = JointState(name=[JOINT_NAME], position=[0.0])
+        self._clock_msg = Clock()
+        if self.lockstep:
+            if self.get_parameter('use_sim_time').value:
+                raise ConfigError('the lockstep plant is the /clock source: use_sim_time must '
+                                  'be false for it')
+            self.pub_clock = self.create_publisher(Clock, '/clock', qos('clock'))
+            self._start_requested = w['lockstep_autostart']
+            self.create_service(Trigger, '~/start', self._on_start)
+            # Polls for the peers and the step timeout only: coarse enough not to wake the
+            # stepping process often, fine enough for the timeout (>= 10 polls per timeout).
+            self.create_timer(min(0.05, w['lockstep_timeout'] / 10.0), self._lockstep_watchdog)
+        else:
+            self.create_timer(1.0 / w['sensor_rate'], self._tick)
+        self.create_timer(w['diagnostics_period'], self._on_diagnostics_timer)
+        drop_event_handlers(self)
+        self.qos_watch = QosWatch(self)
+
+    # ------------------------------------------------------------------ command input
+    def _on_command(self, msg):
+        if not finite(msg.data):
+            self.invalid_commands += 1
+            self.get_logger().warning(f'dropped non-finite valve command {msg.data!r}',
+                                      throttle_duration_sec=1.0)
+            return
+        self.u = msg.data
+        self.commands += 1
+        if self.lockstep and self._started and not self.finished and self.commands >= self.k + 1:
+            self._advance_lockstep()
+
+    # ------------------------------------------------------------------ real time
+    def _tick(self):
+        now = seconds(self.get_clock().now())
+        if self._last_tick is None:
+            self._last_tick = now
+            self._publish_sensors(self.get_clock().now().to_msg())
+            return
+        dt = now - self._last_tick
+        if dt <= 0.0:   # sim time standing still (or restarted): nothing to integrate
+            if dt < 0.0:
+                self._last_tick = now
+            return
+        self._last_tick = now
+        self.plant.advance(self.u, min(dt, MAX_REAL_TIME_STEP))
+        self._publish_sensors(self.get_clock().now().to_msg())
+
+    # ------------------------------------------------------------------ lockstep
+    def _peers_ready(self):
+        return (self.pub_head.get_subscription_count() > 0
+                and self.pub_rod.get_subscription_count() > 0
+                and self.pub_joint.get_subscription_count() > 0
+                and self.sub_cmd.get_publisher_count() > 0)
+
+    def _on_start(self, request, response):
+        self._start_requested = True
+        response.success = True
+        response.message = 'started' if self._started else 'starting when the peers match'
+        return response
+
+    def _lockstep_watchdog(self):
+        wall = time.monotonic()
+        if not self._started:
+            if not self._start_requested or not self._peers_ready():
+                self._matched_at = None
+                return
+            if self._matched_at is None:
+                self._matched_at = wall
+            if wall - self._matched_at >= self.wiring['lockstep_start_delay']:
+                self._started = True
+                self._wall_start = wall
+                self.get_logger().info('lockstep: peers matched, stepping')
+                self._publish_step()
+            return
+        if self.finished or self._deadline is None or wall < self._deadline:
+            return
+        self.timeouts += 1
+        self.get_logger().warning(
+            f'lockstep: no command for step {self.k} within {self.wiring["lockstep_timeout"]} '
+            's; advancing with the held command', throttle_duration_sec=1.0)
+        # Count the missing command as received so that later ones map to later steps.
+        self.commands = max(self.commands, self.k + 1)
+        self._advance_lockstep()
+
+    def _advance_lockstep(self):
+        self.plant.advance(self.u, self.period)
+        self.k += 1
+        duration = self.wiring['lockstep_duration']
+        if duration > 0.0 and self.k >= round(duration / self.period):
+            self.finished = True
+            self._deadline = None
+            self._publish_clock(self.k * self.period)
+            self._publish_truth()     # the state after the last step (its command's effect)
+            self.get_logger().info(f'lockstep: finished {self.k} steps')
+            self._publish_diagnostics()
+            return
+        self._publish_step()
+
+    def _publish_clock(self, t):
+        ns = round(t * 1e9)
+        msg = self._clock_msg
+        msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        self.pub_clock.publish(msg)
+        return msg.clock
+
+    def _publish_step(self):
+        stamp = self._publish_clock(self.k * self.period)
+        self._publish_sensors(stamp)
+        self._deadline = time.monotonic() + self.wiring['lockstep_timeout']
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_sensors(self, stamp):
+        m = self.plant.measure()
+        sec, nanosec = stamp.sec, stamp.nanosec
+        for pub, msg, p in ((self.pub_head, self._head_msg, m.head_pressure),
+                            (self.pub_rod, self._rod_msg, m.rod_pressure)):
+            msg.fluid_pressure = gauge_to_absolute(p)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            pub.publish(msg)
+        j = self._joint_msg
+        j.position[0] = m.position
+        j.header.stamp.sec, j.header.stamp.nanosec = sec, nanosec
+        self.pub_joint.publish(j)
+        self._publish_truth()
+
+    def _publish_truth(self):
+        tr = self.plant.truth()
+        values = (tr.t, tr.hydraulic_force, tr.contact_force, tr.position, tr.velocity,
+                  float(tr.in_contact), tr.spool, tr.pump_pressure, tr.head_pressure,
+                  tr.rod_pressure, float(tr.at_relief), self.u)
+        d = self._truth_data
+        for i, x in enumerate(values):
+            d[i] = x
+        self._truth_msg.data = d
+        self.pub_truth.publish(self._truth_msg)
+
+    def real_time_factor(self):
+        """Return sim time / wall time of the lockstep run so far (0 before it starts)."""
+        if not self._wall_start:
+            return 0.0
+        wall = time.monotonic() - self._wall_start
+        return self.k * self.period / wall if wall > 0 else 0.0
+
+    def _on_diagnostics_timer(self):
+        self.qos_watch.check()
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self):
+        level, message = OK, 'simulating'
+        if self.timeouts:
+            level, message = WARN, f'lockstep: {self.timeouts} step(s) advanced on timeout'
+        tr = self.plant.truth()
+        values = {'mode': 'lockstep' if self.lockstep else 'real time',
+                  'sim_time_s': self.plant.time, 'u_applied': self.u,
+                  'commands_received': self.commands, 'lockstep_steps': self.k,
+                  'lockstep_timeouts': self.timeouts, 'lockstep_finished': self.finished,
+                  'real_time_factor': self.real_time_factor(),
+                  'contact_force_n': tr.contact_force, 'at_relief': tr.at_relief,
+                  'preset': self.get_parameter('preset').value,
+                  'environment': self.params.environment}
+        self.pub_diag.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message, values))
+
+
+def main(args=None):
+    """Run the plant node (``ros2 run hydro_force_control plant``)."""
+    return run(PlantNode, args, 'plant')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

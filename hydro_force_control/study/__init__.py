@@ -1,0 +1,1 @@
+"""Studies on top of the core and the simulation: metrics, experiments, comparison."""

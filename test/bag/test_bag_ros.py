@@ -1,0 +1,224 @@
+"""
+Bags over real DDS: a recorded three-node run, play into a sim-time controller, a killed recorder.
+
+The bags are read back with ``rosbags`` (a reader nobody here wrote) and the hashes compared
+with the type description files the Jazzy wheels install.
+"""
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from hydro_force_control.bag import bagio
+from hydro_force_control.ros.nodegraph import NODES, ros_arguments
+from hydro_force_control.ros.parameters import STATE_FIELDS
+from hydro_force_control.tools import bag
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import Reader
+from std_msgs.msg import Float64, Float64MultiArray
+from test_bag import installed_json_hash, short_scenario, write_bag
+import yaml
+
+pytestmark = pytest.mark.ros
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+STEPS = 200
+
+
+def _bag_cmd(*args, **kwargs):
+    return subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', *args],
+                            env=os.environ.copy(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, **kwargs)
+
+
+def _finish(proc, timeout=30.0):
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate(timeout=5.0)
+    return proc.returncode, out, err
+
+
+@pytest.fixture(scope='module')
+def lockstep_bag(tmp_path_factory):
+    """Record a 2 s lockstep run of the three nodes with ``bringup --record``."""
+    tmp = tmp_path_factory.mktemp('ros_bags')
+    scenario = tmp / 'short.yaml'
+    scenario.write_text(
+        'scenario:\n  deadtime: 0.05\n  start_time: 0.2\n  duration: 2.0\n'
+        '  target: {steps: {levels: [0.0, 600.0], times: [0.0, 0.2]}}\n')
+    path = tmp / 'run'
+    result = subprocess.run(
+        [sys.executable, '-m', 'hydro_force_control.tools.bringup', '--scenario', str(scenario),
+         '--lockstep', '--record', str(path)], capture_output=True, text=True, timeout=120,
+        env=os.environ.copy())
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary['exit_codes'] == {'controller': 0, 'deadtime_relay': 0, 'plant': 0,
+                                     'bag_record': 0}
+    return path
+
+
+def test_recorded_run_reads_back_with_rosbags_as_jazzy_writes_it(lockstep_bag):
+    expected = {'/head_pressure': STEPS, '/rod_pressure': STEPS, '/joint_states': STEPS,
+                '/valve_command': STEPS, '/valve_command_delayed': STEPS,
+                '/controller/state': STEPS, '/plant/truth': STEPS + 1}
+    with Reader(lockstep_bag) as r:
+        conns = {c.topic: c for c in r.connections}
+        for topic, count in expected.items():
+            assert conns[topic].msgtype == bagio.PACKAGE_TOPICS[topic]
+            assert conns[topic].msgcount == count, topic
+            assert conns[topic].digest == installed_json_hash(conns[topic].msgtype)
+        stamps = {}
+        for c, t, data in r.messages():
+            stamps.setdefault(c.topic, []).append(t)
+        for topic, ts in stamps.items():
+            assert np.all(np.diff(ts) >= 0), topic
+    info = yaml.safe_load((lockstep_bag / 'metadata.yaml').read_text())
+    info = info['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['ros_distro'] == 'jazzy'
+    assert info['relative_file_paths'] == [f'{lockstep_bag.name}.mcap']
+    assert info['files'][0]['message_count'] == info['message_count']
+    by_name = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    head = by_name['/head_pressure']['topic_metadata']
+    assert head['serialization_format'] == 'cdr'
+    assert head['type_description_hash'] == installed_json_hash('sensor_msgs/msg/FluidPressure')
+    # The plant publishes sensors reliably (docs/ros.md); endpoint info reports depth 0.
+    assert [q['reliability'] for q in head['offered_qos_profiles']] == ['reliable']
+    params = json.loads(info['custom_data'][bagio.PARAMS_KEY])
+    assert params['proxy_viscosity'] == 10000.0 and params['lockstep'] is True
+
+
+def test_replay_with_recorded_parameters_reproduces_the_commands_exactly(lockstep_bag, tmp_path):
+    out = tmp_path / 'same'
+    assert bag.main(['replay', str(lockstep_bag), '--out', str(out)]) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['parameters'] == 'recorded' and metrics['compared'] == STEPS
+    assert metrics['max_abs_du'] == 0.0 and metrics['active_cycles'] > 0
+    # From the raw sensor topics: lockstep matches the sensor sets by stamp, also exact.
+    out = tmp_path / 'sensors'
+    assert bag.main(['replay', str(lockstep_bag), '--mode', 'sensors', '--out', str(out)]) == 0
+    assert json.loads((out / 'metrics.json').read_text())['max_abs_du'] == 0.0
+    out = tmp_path / 'viscous'
+    assert bag.main(['replay', str(lockstep_bag), '-p', 'proxy_viscosity:=30000.0', '--out',
+                     str(out)]) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['max_abs_du'] > 1e-3 and (out / 'replay.png').stat().st_size > 10000
+
+
+def test_rosbags_bag_played_into_a_sim_time_controller_matches_offline_replay(
+        ros, processes, tmp_path):
+    scenario = short_scenario()
+    from hydro_force_control.sim.simulation import simulate
+    path = write_bag(tmp_path / 'inputs', simulate(scenario), with_state=False)
+    entry = next(e for e in NODES if e.name == 'controller')
+    ctl = processes.start('controller', *ros_arguments(entry, {'use_sim_time': 'true'})[1:])
+    io = ros.node('bag_test_io')
+    rows = []
+    io.create_subscription(Float64MultiArray, 'controller/state',
+                           lambda m: rows.append(list(m.data)), RELIABLE)
+    assert ros.spin_until(lambda: io.count_publishers('controller/state') > 0, 15.0), \
+        processes.output(ctl)
+    player = _bag_cmd('play', str(path), '--clock', '1000', '--wait-for-subscribers', '15',
+                      '--delay', '0.5')
+    try:
+        end = time.monotonic() + 20.0
+        while player.poll() is None and time.monotonic() < end:
+            ros.spin_for(0.05)
+        ros.spin_for(0.3)
+        code, out, err = _finish(player)
+        assert code == 0, err
+    finally:
+        if player.poll() is None:
+            player.kill()
+        _finish(player, 5.0)
+    assert json.loads(out)['published']['/joint_states'] == len(simulate(scenario))
+    si = {n: i for i, n in enumerate(STATE_FIELDS)}
+    live = np.array([r for r in rows if r[si['t']] > 0.0])
+    assert live.ndim == 2, f'no cycle on the played clock ({len(rows)} state messages)'
+    ticks = np.round(live[:, si['t']] * 1e9).astype(np.int64)
+    # The controller ticks on its 100 Hz timer on the /clock time: one cycle per 10 ms once
+    # the clock runs (the first ticks follow the jump from 0 to the bag's start).
+    assert len(live) > 150
+    config = bagio.replay_config({})
+    offline = bagio.replay_sensors(bagio.Recording(path), config, ticks_ns=ticks)
+    active = live[:, si['active']] == 1.0
+    assert active.sum() > 100
+    # Every sensor message is due 5 ms before a tick. A cycle whose inputs the node had
+    # received runs on the same doubles as offline; when the node lags (the burst after the
+    # clock jumps to the bag's start, or a DDS delivery later than 5 ms) a tick runs on older
+    # inputs, and the difference lives on in the proxy velocity (decaying by
+    # M_x / (M_x + B_x T) = 0.074 per cycle) and in the energy window (30 cycles). So: u is
+    # identical to 1e-12 on every cycle after 35 cycles of identical inputs, and most are.
+    same = active == (offline.active == 1.0)
+    for name in ('f', 'f_d', 'v'):
+        same &= (live[:, si[name]] == offline.columns[name]) | ~active
+    settled = np.array([same[max(0, k - 35):k + 1].all() for k in range(len(live))])
+    assert same.mean() > 0.9 and settled.sum() > 100
+    np.testing.assert_allclose(live[settled, si['u']], offline.u[settled], rtol=0, atol=1e-12)
+    assert np.max(np.abs(live[:, si['u']] - offline.u)) < 0.01
+    assert ctl.poll() is None
+
+
+def test_recorder_stops_cleanly_and_a_killed_recorders_bag_is_reindexed(ros, tmp_path):
+    io = ros.node('bag_test_talker')
+    pub = io.create_publisher(Float64, 'bag_test_chatter', RELIABLE)
+    killed = tmp_path / 'killed'
+    rec = _bag_cmd('record', '-o', str(killed), '--topics', '/bag_test_chatter',
+                   '--params-node', '')
+    timed = tmp_path / 'timed'
+    rec2 = _bag_cmd('record', '-o', str(timed), '--topics', '/bag_test_chatter',
+                    '--duration', '8.0', '--params-node', '')
+    try:
+        assert ros.spin_until(lambda: pub.get_subscription_count() >= 2, 15.0)
+        sent = 0
+        end = time.monotonic() + 2.6
+        while time.monotonic() < end:
+            pub.publish(Float64(data=float(sent)))
+            sent += 1
+            ros.spin_for(0.01)
+        rec.send_signal(signal.SIGKILL)
+        _finish(rec, 5.0)
+        # --duration (8 s from its start) covers the publishing, which begins once both
+        # recorders have subscribed.
+        assert rec2.poll() is None, 'the timed recorder ended before the publishing did'
+        code, out, err = _finish(rec2)
+    finally:
+        for p in (rec, rec2):
+            if p.poll() is None:
+                p.kill()
+            _finish(p, 5.0)
+    assert code == 0, err
+    assert (timed / 'metadata.yaml').is_file()
+    with Reader(timed) as r:
+        assert r.connections[0].msgcount == sent
+    assert not (killed / 'metadata.yaml').exists()
+    assert bag.main(['reindex', str(killed)]) == 0
+    with Reader(killed) as r:
+        (c,) = r.connections
+        # Flushed once per second: the last (< 1 s) chunk of a kill -9 is lost.
+        assert 100 <= c.msgcount <= sent
+        assert c.digest == installed_json_hash('std_msgs/msg/Float64')
+
+
+def test_sigint_ends_a_recording_with_metadata(tmp_path):
+    path = tmp_path / 'sigint'
+    rec = _bag_cmd('record', '-o', str(path), '--params-node', '')
+    time.sleep(2.0)
+    rec.send_signal(signal.SIGINT)
+    code, out, err = _finish(rec)
+    assert code == 0 and 'Traceback' not in err, err
+    assert (Path(path) / 'metadata.yaml').is_file()
+    rec = _bag_cmd('record', '-o', str(tmp_path / 'sigterm'), '--params-node', '')
+    time.sleep(2.0)
+    rec.send_signal(signal.SIGTERM)
+    code, out, err = _finish(rec)
+    assert code == 0 and 'Traceback' not in err, err
+    assert (tmp_path / 'sigterm' / 'metadata.yaml').is_file()

@@ -1,0 +1,154 @@
+"""
+End to end over real DDS with the three node processes.
+
+Real-time control and fail-closed recovery, the relay's measured delay, and a lockstep run equal
+to the offline ``simulate()``.
+"""
+
+from dataclasses import replace
+import json
+import os
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from hydro_force_control.ros.nodegraph import NODES, parameter_overrides, ros_arguments
+from hydro_force_control.ros.parameters import STATE_FIELDS
+from hydro_force_control.sim.simulation import Scenario, simulate, TargetProfile
+from hydro_force_control.tools import bringup
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64, Float64MultiArray
+
+pytestmark = pytest.mark.ros
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+DEADTIME = 0.05
+
+
+def _ros_args(name, **arguments):
+    entry = next(e for e in NODES if e.name == name)
+    return ros_arguments(entry, {k: str(v) for k, v in arguments.items()})[1:]
+
+
+def test_real_time_control_plant_kill_and_restart(ros, processes):
+    """Settle at 500 N then 800 N; a killed plant gives u = 0 in time; a new plant resumes."""
+    ctl = processes.start('controller', *_ros_args('controller'))
+    processes.start('deadtime_relay', *_ros_args('deadtime_relay', deadtime=DEADTIME))
+    plant = processes.start('plant', *_ros_args('plant'))
+    io = ros.node('e2e_io')
+    states, commands, delays = [], [], []
+    io.create_subscription(Float64MultiArray, 'controller/state',
+                           lambda m: states.append(dict(zip(STATE_FIELDS, m.data))), RELIABLE)
+    io.create_subscription(Float64, 'valve_command',
+                           lambda m: commands.append((time.monotonic(), m.data)), RELIABLE)
+    io.create_subscription(Float64, 'deadtime_relay/measured_delay',
+                           lambda m: delays.append(m.data), RELIABLE)
+    relay_diag = []
+    io.create_subscription(DiagnosticArray, '/diagnostics', lambda m: relay_diag.extend(
+        s for s in m.status if s.name.endswith('deadtime_relay')), 10)
+    target = io.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
+    assert ros.spin_until(lambda: len(states) > 10 and states[-1]['active'] == 1.0, 20.0), \
+        processes.output(ctl)
+
+    def settle(level, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            target.publish(Float64(data=level))
+            ros.spin_for(0.1)
+            recent = [s['f'] for s in states[-50:]]
+            if len(recent) == 50 and max(abs(f - level) for f in recent) < 0.05 * level:
+                return True
+        return False
+
+    assert settle(500.0, 15.0), states[-1]
+    assert settle(800.0, 15.0), states[-1]
+    # The relay's measured delay matches the deadtime within one controller period.
+    assert len(delays) > 100
+    assert np.percentile(np.abs(np.array(delays) - DEADTIME), 99) < 0.01
+    assert ros.spin_until(lambda: relay_diag, 3.0)
+
+    # Kill the plant: u = 0 within sensor_timeout + one period of the last sensor data.
+    plant.kill()
+    plant.wait(timeout=5.0)
+    killed = time.monotonic()
+    ros.spin_for(0.1 + 0.01 + 0.1)
+    zero = [t for t, u in commands if t > killed and u == 0.0]
+    assert zero and zero[0] - killed <= 0.1 + 0.01 + 0.03, 'controller did not fail closed'
+    assert all(u == 0.0 for t, u in commands if t > killed + 0.1 + 0.01 + 0.03)
+
+    # A new plant: control resumes (from a reset proxy) and reaches the target again.
+    processes.start('plant', *_ros_args('plant'))
+    mark = len(states)
+    assert ros.spin_until(lambda: any(s['active'] for s in states[mark:]), 20.0)
+    assert settle(800.0, 15.0)
+    assert ctl.poll() is None
+
+
+def test_all_nodes_exit_zero_on_sigint_and_sigterm(processes):
+    import signal
+    procs = [processes.start(n, *_ros_args(n)) for n in ('controller', 'deadtime_relay',
+                                                         'plant')]
+    time.sleep(2.0)
+    codes = [processes.stop(p, sig) for p, sig in zip(
+        procs, (signal.SIGINT, signal.SIGTERM, signal.SIGTERM))]
+    assert codes == [0, 0, 0], [processes.output(p) for p in procs]
+    assert all('Traceback' not in processes.output(p) for p in procs)
+
+
+@pytest.mark.parametrize('name, stabilizer, deadtime', [
+    ('E1', False, 0.0),
+    ('E3', True, 0.3),
+])
+def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime):
+    base = Scenario.from_yaml(os.path.join(ROOT, 'config', 'scenarios', f'{name}.yaml'))
+    scenario = replace(base, deadtime=deadtime, duration=3.0, start_time=0.5,
+                       controller=replace(base.controller, stabilizer_enabled=stabilizer),
+                       target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 1.5]))
+    trace, metrics, codes = bringup.run({}, scenario, lockstep=True)
+    offline = simulate(scenario)
+    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
+    assert len(trace) == len(offline) == scenario.steps
+    np.testing.assert_array_equal(trace.t, offline.t)
+    np.testing.assert_array_equal(trace.f_d, offline.f_d)
+    # The only difference: the force goes through absolute FluidPressure (p + 101325 - 101325),
+    # which changes the last bits of the pressures (~1e-10 Pa, ~1e-13 N).
+    np.testing.assert_allclose(trace.f, offline.f, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trace.u_cmd, offline.u_cmd, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trace.u_applied[:-1], offline.u_applied[:-1], rtol=0, atol=1e-9)
+    # Ground truth of the plant (the ROS trace records truth, not the quantised encoder).
+    np.testing.assert_allclose(trace.velocity, offline.velocity, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(trace.contact_force, offline.contact_force, rtol=0, atol=1e-6)
+    assert np.any(trace.u_cmd != 0.0) and metrics is not None
+
+
+def test_bringup_command_runs_a_scenario_and_prints_metrics(tmp_path):
+    scenario = tmp_path / 'short.yaml'
+    scenario.write_text(
+        'scenario:\n  deadtime: 0.0\n  start_time: 0.2\n  duration: 2.0\n'
+        '  target: {steps: {levels: [0.0, 600.0], times: [0.0, 0.2]}}\n')
+    result = subprocess.run(
+        [sys.executable, '-m', 'hydro_force_control.tools.bringup', '--scenario', str(scenario),
+         '--lockstep'], capture_output=True, text=True, timeout=120, env=os.environ.copy())
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary['samples'] == 200 and summary['exit_codes'] == {
+        'controller': 0, 'deadtime_relay': 0, 'plant': 0}
+    assert 'metrics' in summary
+
+
+def test_launch_and_bringup_share_the_node_table():
+    with open(os.path.join(ROOT, 'launch', 'sim.launch.py')) as f:
+        text = f.read()
+    assert 'from hydro_force_control.ros.nodegraph import' in text and 'NODES' in text
+    plant = next(e for e in NODES if e.name == 'plant')
+    assert parameter_overrides(plant, {'lockstep': 'true', 'environment': 'steel'}) == {
+        'environment': 'steel', 'lockstep': True}
+    ctl = next(e for e in NODES if e.name == 'controller')
+    assert parameter_overrides(ctl, {'lockstep': 'true'}) == {'lockstep': True,
+                                                              'use_sim_time': True}
+    relay = next(e for e in NODES if e.name == 'deadtime_relay')
+    assert '-p' in ros_arguments(relay, {'deadtime': '0.3'})
+    assert 'deadtime_relay:deadtime:=0.3' in ros_arguments(relay, {'deadtime': '0.3'})

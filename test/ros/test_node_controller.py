@@ -1,0 +1,252 @@
+"""Controller node in one process over real DDS: parameters, fail-closed safety, arming."""
+
+from dataclasses import fields
+import math
+import subprocess
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hydro_force_control.controller import ControllerParams
+from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
+from hydro_force_control.ros.nodes.controller_node import ControllerNode
+from hydro_force_control.ros.parameters import STATE_FIELDS
+from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool
+
+pytestmark = pytest.mark.ros
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Rig:
+    """A controller node plus a test node that feeds sensors and records outputs."""
+
+    def __init__(self, ros, overrides=()):
+        self.ros = ros
+        self.node = ros.add(ControllerNode(context=ros.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in dict(overrides).items()]))
+        self.io = ros.node('controller_test_io')
+        io = self.io
+        self.pub_h = io.create_publisher(FluidPressure, 'head_pressure', RELIABLE)
+        self.pub_r = io.create_publisher(FluidPressure, 'rod_pressure', RELIABLE)
+        self.pub_j = io.create_publisher(JointState, 'joint_states', RELIABLE)
+        self.pub_target = io.create_publisher(Float64, 'target_force', RELIABLE)
+        self.commands = []
+        self.states = []
+        self.diagnostics = []
+        io.create_subscription(Float64, 'valve_command', lambda m: self.commands.append(m.data),
+                               RELIABLE)
+        io.create_subscription(Float64MultiArray, 'controller/state',
+                               lambda m: self.states.append(dict(zip(STATE_FIELDS, m.data))),
+                               RELIABLE)
+        io.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.enable = io.create_client(SetBool, 'controller/enable')
+        self.feeding = True
+        self.p_head, self.p_rod, self.position = 3e5, 3e5 * 8.04e-4 / 5.5e-4, 0.1
+        io.create_timer(0.01, self._feed)
+
+    def _on_diag(self, msg):
+        for s in msg.status:
+            if s.name == 'hydro_force_control: controller':
+                self.diagnostics.append(s)
+
+    def _feed(self):
+        if not self.feeding:
+            return
+        stamp = self.io.get_clock().now().to_msg()
+        for pub, p in ((self.pub_h, self.p_head), (self.pub_r, self.p_rod)):
+            msg = FluidPressure(fluid_pressure=p + ATMOSPHERIC_PRESSURE)
+            msg.header.stamp = stamp
+            pub.publish(msg)
+        j = JointState(name=['cylinder'], position=[self.position])
+        j.header.stamp = stamp
+        self.pub_j.publish(j)
+
+    def wait_matched(self):
+        assert self.ros.spin_until(lambda: self.pub_target.get_subscription_count() > 0
+                                   and self.enable.service_is_ready(), 5.0)
+
+    def target(self, value):
+        self.pub_target.publish(Float64(data=value))
+
+    def latest_level(self):
+        return self.diagnostics[-1].level if self.diagnostics else None
+
+
+def test_every_controller_and_actuator_field_is_a_declared_parameter_with_range(ros):
+    node = ros.add(ControllerNode(context=ros.context))
+    names = [f.name for f in fields(ControllerParams)] + [
+        'actuator.' + f.name for f in fields(ActuatorParams)]
+    for name in names + ['sensor_timeout', 'start_armed']:
+        assert node.has_parameter(name), name
+        d = node.describe_parameter(name)
+        assert d.description, name
+    d = node.describe_parameter('actuator.A_h')
+    assert d.floating_point_range[0].from_value == 0.0 and '[m^2]' in d.description
+    assert node.describe_parameter('proxy_mass').additional_constraints == '> 0'
+    assert node.get_parameter('period').value == ControllerParams().period
+    assert node.get_parameter('sensor_timeout').value == 0.1
+
+
+def test_runtime_changes_are_validated_with_a_reason_and_applied_at_a_cycle(ros):
+    node = ros.add(ControllerNode(context=ros.context))
+    bad = node.set_parameters([Parameter('velocity_creep_min', value=1e-3)])[0]
+    assert not bad.successful and 'v_N < v_n < 0 < v_p < v_P' in bad.reason
+    assert not node.set_parameters([Parameter('proxy_mass', value=-1.0)])[0].successful
+    assert not node.set_parameters([Parameter('proxy_mass', value=0.0)])[0].successful
+    assert not node.set_parameters([Parameter('proxy_mass', value=5)])[0].successful   # int
+    assert not node.set_parameters([Parameter('actuator.u_b', value=1.5)])[0].successful
+    assert not node.set_parameters([Parameter('proxy_mass', value=math.nan)])[0].successful
+    assert not node.set_parameters([Parameter('lockstep', value=True)])[0].successful  # read-only
+    assert node.controller.params == ControllerParams()
+    controller = node.controller
+    ok = node.set_parameters([Parameter('estimated_deadtime', value=0.5),
+                              Parameter('actuator.A_h', value=9e-4)])[0]
+    assert ok.successful, ok.reason
+    assert node.controller.params.estimated_deadtime == 0.3     # not before the cycle
+    ros.spin_for(0.05)
+    assert node.controller is controller     # same object: proxy and energy history kept
+    assert node.controller.params.estimated_deadtime == 0.5
+    assert node.controller.params.window_length == 50
+    assert node.actuator.A_h == 9e-4 and node.controller.model.params.A_h == 9e-4
+    # use_sim_time belongs to rclpy: the callback must not refuse it.
+    assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+
+
+def test_fails_closed_with_error_diagnostics_when_sensor_data_is_absent(ros):
+    rig = Rig(ros)
+    rig.feeding = False
+    rig.wait_matched()
+    rig.target(500.0)
+    assert ros.spin_until(lambda: len(rig.commands) >= 10 and rig.diagnostics, 3.0)
+    assert all(u == 0.0 for u in rig.commands)
+    assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.ERROR, 1.0)
+    assert 'head_pressure' in rig.diagnostics[-1].message
+
+
+def test_controls_on_fresh_data_and_outputs_zero_within_timeout_when_data_stops(ros):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: len(rig.commands) > 20 and rig.commands[-1] > 0.0, 3.0)
+    assert rig.latest_level() == DiagnosticStatus.OK
+    rig.feeding = False
+    n = len(rig.commands)
+    ros.spin_for(0.1 + 0.01 + 0.05)     # sensor_timeout + one period + DDS margin
+    assert rig.commands[-1] == 0.0
+    assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.ERROR, 0.5)
+    assert len(rig.commands) > n    # still publishing (u = 0) while failed closed
+    rig.feeding = True
+    assert ros.spin_until(lambda: rig.commands[-1] > 0.0, 2.0)
+    assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.OK, 1.0)
+
+
+def test_resumed_control_starts_from_a_reset_proxy(ros):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: len(rig.states) > 30, 3.0)
+    rig.feeding = False
+    ros.spin_until(lambda: rig.states and rig.states[-1]['active'] == 0.0, 2.0)
+    mark = len(rig.states)
+    rig.feeding = True
+    assert ros.spin_until(lambda: any(s['active'] for s in rig.states[mark:]), 2.0)
+    first = next(s for s in rig.states[mark:] if s['active'])
+    # Eq. (13a) from v_x = 0: v_x = (f_d - f) T / (M_x + B_x T).
+    p = ControllerParams()
+    expected = (first['f_d'] - first['f']) * p.period / (p.proxy_mass + p.proxy_viscosity
+                                                         * p.period)
+    assert first['v_x_raw'] == pytest.approx(expected, rel=1e-12)
+
+
+def test_non_finite_messages_are_dropped(ros):
+    rig = Rig(ros)
+    rig.p_head = math.nan
+    rig.wait_matched()
+    rig.target(math.inf)
+    assert ros.spin_until(lambda: rig.node._dropped > 5 and len(rig.commands) > 5, 3.0)
+    assert all(u == 0.0 for u in rig.commands)      # head pressure never valid: stale
+    assert rig.node._f_d == 0.0
+    assert 'head_pressure' in rig.node.supervisor.stale(rig.node._now())
+
+
+def test_target_outside_force_limits_is_clamped(ros):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(1e6)
+    lo, hi = QuasiStaticModel().force_limits()
+    assert ros.spin_until(lambda: rig.node._f_d == hi, 3.0)
+    rig.target(-1e6)
+    assert ros.spin_until(lambda: rig.node._f_d == lo, 3.0)
+    assert rig.node._clamped == 2
+
+
+def test_enable_service_disarms_to_zero_and_rearms(ros):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    future = rig.enable.call_async(SetBool.Request(data=False))
+    assert ros.spin_until(future.done, 3.0) and future.result().success
+    ros.spin_for(0.05)
+    assert rig.commands[-1] == 0.0 and not rig.node.supervisor.armed
+    assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.WARN, 1.0)
+    future = rig.enable.call_async(SetBool.Request(data=True))
+    assert ros.spin_until(future.done, 3.0)
+    assert ros.spin_until(lambda: rig.commands[-1] > 0.0, 2.0)
+
+
+def test_start_armed_false_waits_for_enable(ros):
+    rig = Rig(ros, {'start_armed': False})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: len(rig.commands) > 10, 3.0)
+    assert all(u == 0.0 for u in rig.commands)
+
+
+def _run_controller(*ros_args):
+    return subprocess.run(
+        [sys.executable, '-m', 'hydro_force_control.ros.nodes.controller_node', '--ros-args',
+         *ros_args], capture_output=True, text=True, timeout=30)
+
+
+@pytest.mark.parametrize('ros_args, needle', [
+    (['-p', 'velocity_creep_min:=0.001'], 'v_N < v_n < 0 < v_p < v_P'),
+    (['-p', 'proxy_mass:=5'], 'proxy_mass'),
+    (['-p', 'proxy_mass:=0.0'], 'proxy_mass'),
+    (['--params-file', '/nonexistent/controller.yaml'], 'params file'),
+])
+def test_invalid_startup_configuration_exits_nonzero_with_one_line(ros_args, needle):
+    result = _run_controller(*ros_args)
+    assert result.returncode != 0
+    assert 'Traceback' not in result.stderr
+    ours = [line for line in result.stderr.splitlines() if line.startswith('controller: error')]
+    assert len(ours) == 1 and needle in ours[0], result.stderr
+
+
+def test_malformed_params_file_exits_nonzero_without_traceback(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('controller: {ros__parameters: [1, 2\n')
+    result = _run_controller('--params-file', str(bad))
+    assert result.returncode != 0 and 'Traceback' not in result.stderr
+    assert 'controller: error' in result.stderr
+
+
+def test_qos_event_handlers_are_replaced_by_a_periodic_incompatibility_check(ros):
+    from hydro_force_control.ros.nodes.common import QosWatch
+    from rclpy.event_handler import EventHandler
+    node = ros.add(ControllerNode(context=ros.context))
+    assert not [w for w in node.waitables if isinstance(w, EventHandler)]
+    io = ros.node('qos_test_io')
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    io.create_publisher(Float64, 'target_force', best_effort)     # target_force is reliable
+    io.create_publisher(FluidPressure, 'head_pressure', best_effort)   # sensors: best effort
+    watch = QosWatch(node)
+    assert ros.spin_until(lambda: (watch.check(), watch.incompatible)[1] == 1, 5.0)
+    ros.spin_for(0.2)
+    watch.check()
+    assert watch.incompatible == 1      # reported once, and only the incompatible pair

@@ -1,0 +1,138 @@
+"""Metrics on synthetic traces whose answers are known in closed form."""
+
+import math
+
+from hydro_force_control.study.metrics import (
+    chirp_cycles, contact_losses, dominant_frequency, evaluate, onset_delays, plateau_metrics)
+from hydro_force_control.sim.plant import PlantParams
+from hydro_force_control.sim.simulation import Scenario, TargetProfile, Trace, TRACE_FIELDS
+import numpy as np
+import pytest
+
+T = 0.01
+
+
+def make_trace(t, f, f_d, **extra):
+    n = len(t)
+    arrays = {name: np.zeros(n) for name in TRACE_FIELDS}
+    arrays.update(t=t, f=np.asarray(f, float), f_d=np.asarray(f_d, float))
+    arrays['in_contact'] = np.ones(n, bool)
+    arrays['at_relief'] = np.zeros(n, bool)
+    arrays['active'] = np.ones(n, bool)
+    arrays['limited'] = np.zeros(n, np.int8)
+    for key, value in extra.items():
+        arrays[key] = np.asarray(value)
+    return Trace(**arrays)
+
+
+def step_scenario(levels=(200.0, 700.0), times=(2.0, 7.0), duration=12.0, **kw):
+    return Scenario(target=TargetProfile.steps(levels, times), start_time=times[0],
+                    duration=duration, **kw)
+
+
+def test_first_order_step_settling_time_is_tau_ln_20():
+    # Band for a 500 N step: max(5 % of 500, 10) = 25 N; exp(-t/tau) 500 = 25 at tau ln 20.
+    s = step_scenario()
+    t = np.arange(200, 1200) * T
+    tau = 0.2
+    f = np.where(t < 7.0, 200.0, 700.0 - 500.0 * np.exp(-(t - 7.0) / tau))
+    f_d = np.where(t < 7.0, 200.0, 700.0)
+    plateaus = plateau_metrics(make_trace(t, f, f_d), s)
+    assert len(plateaus) == 2
+    second = plateaus[1]
+    assert second.step == 500.0 and second.target == 700.0
+    assert second.settling_time == pytest.approx(tau * math.log(20.0), abs=T)
+    assert second.overshoot_pct == 0.0
+    # In the steady window (10-12 s) the error is at most 500 exp(-15) = 1.5e-4 N.
+    assert second.steady_rms < 1.6e-4 and abs(second.steady_bias) < 1.6e-4
+
+
+def test_overshoot_bias_rms_and_oscillation():
+    s = step_scenario()
+    t = np.arange(200, 1200) * T
+    f_d = np.where(t < 7.0, 200.0, 700.0)
+    bump = 100.0 * np.exp(-((t - 7.5) / 0.05) ** 2)            # peak 100 N over a 500 N step
+    ripple = 30.0 * np.sin(2.0 * math.pi * 3.0 * t)
+    f = np.where(t < 7.0, 190.0, 700.0 + bump + np.where(t > 9.0, ripple, 0.0))
+    p1, p2 = plateau_metrics(make_trace(t, f, f_d), s)
+    assert p1.steady_bias == pytest.approx(-10.0) and p1.steady_rms == pytest.approx(10.0)
+    assert p2.overshoot_pct == pytest.approx(20.0, abs=0.1)
+    assert p2.steady_rms == pytest.approx(30.0 / math.sqrt(2.0), rel=0.02)
+    assert p2.oscillation == pytest.approx(30.0, rel=0.01)
+    assert p2.frequency == pytest.approx(3.0, abs=0.1)
+    assert math.isnan(p2.settling_time)          # a 30 N ripple never stays in the 25 N band
+
+
+def test_passing_through_the_band_is_not_settling():
+    s = step_scenario(levels=(700.0,), times=(2.0,), duration=7.0)
+    t = np.arange(200, 700) * T
+    f = 700.0 + 100.0 * np.cos(2.0 * math.pi * 0.7 * (t - 2.0))
+    (p,) = plateau_metrics(make_trace(t, f, np.full_like(t, 700.0)), s)
+    assert math.isnan(p.settling_time)
+
+
+def test_dominant_frequency_of_a_sine_and_of_a_flat_signal():
+    t = np.arange(0, 200) * T
+    assert dominant_frequency(t, np.sin(2 * math.pi * 6.25 * t)) == pytest.approx(6.25, abs=0.05)
+    assert math.isnan(dominant_frequency(t, np.full_like(t, 3.0)))
+    assert math.isnan(dominant_frequency(t, np.sin(2 * math.pi * 0.3 * t)))   # < 1.5 cycles
+
+
+def test_contact_losses_count_departures_after_first_contact():
+    s = step_scenario()
+    contact = np.array([0, 0, 1, 1, 0, 0, 1, 0, 1, 1], bool)
+    t = np.arange(len(contact)) * T
+    tr = make_trace(t, np.zeros(len(t)), np.zeros(len(t)), in_contact=contact)
+    assert contact_losses(tr, s) == 2
+
+
+def test_chirp_gain_and_phase_from_least_squares_fit():
+    s = Scenario(target=TargetProfile.chirp(500.0, 300.0, 4.0, 2.0, 1.0, 1.0), start_time=0.0,
+                 duration=12.0)
+    t = np.arange(0, 1200) * T
+    f_d = np.array([s.target(x) for x in t])
+    lag = math.radians(30.0)
+    f = np.full_like(t, 500.0)
+    for start, period in zip(s.target.cycle_starts, s.target.cycle_periods):
+        m = (t >= start) & (t < start + period)
+        f[m] = 480.0 + 150.0 * np.sin(2.0 * math.pi * (t[m] - start) / period - lag)
+    cycles = chirp_cycles(make_trace(t, f, f_d), s)
+    assert [c['frequency'] for c in cycles] == pytest.approx([0.25, 1 / 3, 0.5])
+    for c in cycles:
+        assert c['gain'] == pytest.approx(0.5, abs=1e-6)
+        assert c['phase_deg'] == pytest.approx(-30.0, abs=1e-4)
+
+
+def test_onset_delay_reads_the_encoder_after_each_command_step():
+    s = Scenario(command=TargetProfile.steps([0.0, 1.0], [0.0, 0.2]), start_time=0.0,
+                 duration=0.5, plant=PlantParams.preset('paper_lab', environment='free'))
+    t = np.arange(0, 50) * T
+    u = np.where(t >= 0.2 - 1e-9, 1.0, 0.0)
+    position = np.where(t >= 0.25 - 1e-9, 0.1 + (t - 0.24) * 0.1, 0.1)   # moves from 0.25 s on
+    tr = make_trace(t, np.zeros(50), np.zeros(50), u_cmd=u, position=position)
+    assert onset_delays(tr, s) == pytest.approx([0.05], abs=1e-9)
+    assert evaluate(tr, s)['onset_delay_max'] == pytest.approx(0.05, abs=1e-9)
+
+
+def test_evaluate_summarises_plateaus_and_run_fractions():
+    s = step_scenario()
+    t = np.arange(200, 1200) * T
+    f_d = np.where(t < 7.0, 200.0, 700.0)
+    limited = (np.arange(len(t)) % 4 == 0).astype(np.int8)
+    relief = np.arange(len(t)) < 100
+    velocity = np.where(t < 3.0, 0.02, -0.001)
+    m = evaluate(make_trace(t, f_d.copy(), f_d, limited=limited, at_relief=relief,
+                            velocity=velocity), s)
+    assert m['stabilizer_active_fraction'] == pytest.approx(0.25)
+    assert m['relief_fraction'] == pytest.approx(0.1)
+    assert m['max_abs_velocity'] == pytest.approx(0.02)
+    assert m['steady_rms_max'] == 0.0 and m['settling_time_max'] == 0.0
+    assert len(m['plateaus']) == 2
+
+
+def test_target_changes_after_the_end_of_a_shortened_run_make_no_plateau():
+    s = step_scenario(levels=(200.0, 700.0, 200.0), times=(2.0, 7.0, 12.0), duration=4.0)
+    t = np.arange(200, 400) * T
+    m = evaluate(make_trace(t, np.full_like(t, 200.0), np.full_like(t, 200.0)), s)
+    assert len(m['plateaus']) == 1 and m['plateaus'][0]['end'] == pytest.approx(4.0)
+    assert m['steady_rms_max'] == 0.0
