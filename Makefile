@@ -13,7 +13,7 @@ ROS_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 	AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
 	PYTHONDONTWRITEBYTECODE=1 MPLBACKEND=Agg
 
-.PHONY: all venv test bench experiments bringup readme-params constraints clean
+.PHONY: all venv test test-fast bench experiments bringup docs readme-params faults constraints clean
 
 all: test
 
@@ -43,12 +43,10 @@ bringup: venv
 	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --deadtime 0.3; \
 	rc=$$?; $(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
-# Rewrite the README's parameter tables from the code's declarations.
-readme-params: venv
-	@$(PY) -c "import re, pathlib; from hydro_force_control.ros.parameters import \
-	render_parameter_tables as r; p = pathlib.Path('README.md'); s = p.read_text(); \
-	a, b = '<!-- params:start -->', '<!-- params:end -->'; \
-	p.write_text(s[:s.index(a) + len(a)] + '\n' + r().strip() + '\n' + s[s.index(b):])"
+# Rewrite the generated sections of the README and docs/ (parameter and topic tables) from the
+# code's declarations.
+docs readme-params: venv
+	@$(PY) -m hydro_force_control.tools.docs
 
 constraints:
 	rm -rf /tmp/hfc_constraints_venv && $(PYTHON) -m venv /tmp/hfc_constraints_venv

@@ -21,9 +21,11 @@ import tempfile
 import time
 
 from hydro_force_control.bag import bagio
-from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros.interfaces import TRUTH_FIELDS
 from hydro_force_control.sensing import gauge_to_absolute
-from hydro_force_control.sim.simulation import Scenario, simulate
+from hydro_force_control.sim.scenario import Scenario
+from hydro_force_control.sim.simulation import simulate
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]

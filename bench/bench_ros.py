@@ -32,7 +32,7 @@ import sys
 import time
 
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
-from hydro_force_control.ros.parameters import STATE_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import numpy as np
 
@@ -241,7 +241,8 @@ def bench_relay(executor, io, deadtime=0.3):
 
 def bench_lockstep(duration=10.0, deadtime=0.3):
     """Return the lockstep real-time factor of an E3-like run (stabilizer, 0.3 s deadtime)."""
-    from hydro_force_control.sim.simulation import Scenario, TargetProfile
+    from hydro_force_control.sim.scenario import Scenario
+    from hydro_force_control.target import TargetProfile
     from hydro_force_control.tools import bringup
     scenario = replace(Scenario(), deadtime=deadtime, duration=duration, start_time=0.5,
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 5.0]))

@@ -29,6 +29,8 @@ ENERGY_HISTORY_SECONDS = 2.0
 BRANCH_OFF = 'off'          # stabilizer disabled: plain eq. (13)
 BRANCH_PUSH = 'push'        # (V_D - V*_RE) f >= 0: X = [v_n, v_P], may add energy
 BRANCH_RETREAT = 'retreat'  # otherwise: X = [v_N, v_p], may only remove energy (and creep)
+#: The branches as numbers on the state topic and in bags.
+BRANCH_CODES = {BRANCH_OFF: 0.0, BRANCH_PUSH: 1.0, BRANCH_RETREAT: -1.0}
 
 
 @dataclass(frozen=True)

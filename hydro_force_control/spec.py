@@ -12,15 +12,18 @@ import math
 INF = math.inf
 
 
-def param(default, description, unit, lo=0.0, hi=INF, lo_open=True):
+def param(default, description, unit='', lo=0.0, hi=INF, lo_open=True, read_only=False):
     """
     Declare a dataclass field with the metadata that drives ROS parameters and docs.
 
-    ``lo``/``hi`` bound the value (``lo`` exclusive when ``lo_open``); the metadata is read by
-    ``hydro_force_control.ros.parameters`` to declare node parameters and render the README table.
+    ``lo``/``hi`` bound a number (``lo`` exclusive when ``lo_open``); bool and str fields are
+    only type-checked. ``read_only`` marks a node parameter fixed at start-up. The metadata is
+    read by ``hydro_force_control.ros.parameters`` to declare node parameters and render the
+    README tables.
     """
     return field(default=default, metadata={
-        'description': description, 'unit': unit, 'min': lo, 'max': hi, 'min_open': lo_open})
+        'description': description, 'unit': unit, 'min': lo, 'max': hi, 'min_open': lo_open,
+        'read_only': read_only})
 
 
 def check_field_ranges(obj):
@@ -36,6 +39,10 @@ def check_field_ranges(obj):
         if isinstance(f.default, bool):
             if not isinstance(value, bool):
                 raise ValueError(f'{f.name} must be a bool, got {value!r}')
+            continue
+        if isinstance(f.default, str):
+            if not isinstance(value, str):
+                raise ValueError(f'{f.name} must be a string, got {value!r}')
             continue
         check_finite(f.name, value)
         lo, hi = f.metadata['min'], f.metadata.get('max', INF)
@@ -53,3 +60,10 @@ def check_finite(name, value):
     """Raise ``ValueError`` naming ``name`` unless ``value`` is a finite real number."""
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
         raise ValueError(f'{name} must be a finite number, got {value!r}')
+
+
+def markdown_table(header, rows):
+    """Return a markdown table: ``header`` (cell texts) and ``rows`` (sequences of cells)."""
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    lines += ['| ' + ' | '.join(str(c) for c in row) + ' |' for row in rows]
+    return '\n'.join(lines)

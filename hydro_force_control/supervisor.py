@@ -45,6 +45,9 @@ class Supervisor:
         self._active = False
         self._last_now = -math.inf
         self.stale_events = 0
+        #: A reason from outside the sensors to keep the valve closed ('' for none), e.g.
+        #: another node commanding the same valve. Clearing it resets the proxy.
+        self.interlock = ''
 
     def set_timeout(self, sensor_timeout):
         """Set the freshness limit (s, > 0)."""
@@ -101,6 +104,8 @@ class Supervisor:
         stale = self.stale(now)
         if not self._armed:
             reason = 'disarmed'
+        elif self.interlock:
+            reason = self.interlock
         elif stale:
             reason = 'stale or absent sensor data: ' + ', '.join(stale)
         elif now < self.start_time:

@@ -26,12 +26,16 @@ import struct
 import sys
 import tempfile
 
-from hydro_force_control.controller import ControllerParams, ForceController
-from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
-from hydro_force_control.ros.parameters import dataclass_from_values, STATE_FIELDS, TRUTH_FIELDS
-from hydro_force_control.sensing import (absolute_to_gauge, force_from_pressures,
-                                         VelocityEstimator)
-from hydro_force_control.supervisor import clamp, Supervisor
+from hydro_force_control.control_loop import (ControlLoop, JOINT_NAME, LoopSettings,
+                                              STATE_FIELDS)
+from hydro_force_control.controller import BRANCH_CODES, ControllerParams
+from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.ros.interfaces import (PACKAGE_TOPICS, SENSOR_TOPICS, STATE_TOPIC,
+                                                TARGET_TOPIC, TRUTH_FIELDS, TRUTH_TOPIC)
+from hydro_force_control.ros.parameters import (build_controller_config, controller_specs,
+                                                IGNORED_ROS_PARAMETERS)
+from hydro_force_control.sensing import absolute_to_gauge
+from hydro_force_control.yamlio import parse_yaml
 import numpy as np
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
@@ -40,25 +44,6 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import get_typestore, Stores
 import yaml
 
-# The package's topics in the default namespace (docs/ros.md) and their types.
-PACKAGE_TOPICS = {
-    '/target_force': 'std_msgs/msg/Float64',
-    '/head_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/rod_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/joint_states': 'sensor_msgs/msg/JointState',
-    '/valve_command': 'std_msgs/msg/Float64',
-    '/valve_command_delayed': 'std_msgs/msg/Float64',
-    '/controller/state': 'std_msgs/msg/Float64MultiArray',
-    '/plant/truth': 'std_msgs/msg/Float64MultiArray',
-    '/deadtime_relay/measured_delay': 'std_msgs/msg/Float64',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
-STATE_TOPIC = '/controller/state'
-TRUTH_TOPIC = '/plant/truth'
-COMMAND_TOPIC = '/valve_command'
-TARGET_TOPIC = '/target_force'
-SENSOR_TOPICS = {'/head_pressure': 'head_pressure', '/rod_pressure': 'rod_pressure',
-                 '/joint_states': 'joint_states'}
 # Topics the replay adds to its output bag, next to the recorded ones.
 REPLAY_COMMAND_TOPIC = '/replay/valve_command'
 REPLAY_STATE_TOPIC = '/replay/controller/state'
@@ -334,8 +319,25 @@ def custom_data(path):
     return dict(info.get('custom_data') or {})
 
 
+def params_file_text(values, node='controller'):
+    """
+    Return ``values`` as a ROS params file (``<node>: ros__parameters: {...}``).
+
+    Unset values (NaN: an algorithm option left to its default) are left out, so the file
+    loads as it is with ``--params-file`` and ``bag replay --params``. Floats keep their
+    exact value (``repr``).
+    """
+    kept = {k: v for k, v in sorted(values.items())
+            if not (isinstance(v, float) and math.isnan(v))}
+    return yaml.safe_dump({node: {'ros__parameters': kept}}, sort_keys=False)
+
+
 def recorded_parameters(path):
-    """Return the controller parameters recorded with the bag (``{}`` if none)."""
+    """
+    Return the controller parameters recorded with the bag (``{}`` if none).
+
+    Reads the ROS params-file layout and, for bags of earlier versions, a flat mapping.
+    """
     text = custom_data(path).get(PARAMS_KEY)
     sidecar = Path(path) / PARAMS_SIDECAR
     if text is None and sidecar.is_file():
@@ -343,11 +345,17 @@ def recorded_parameters(path):
     if not text:
         return {}
     try:
-        values = yaml.safe_load(text)
+        values = parse_yaml(text)
     except yaml.YAMLError as e:
         raise BagError(f'recorded controller parameters of {str(path)!r} are not YAML: '
                        f'{" ".join(str(e).split())}') from None
-    return dict(values or {})
+    if not isinstance(values, dict):
+        raise BagError(f'recorded controller parameters of {str(path)!r} are not a mapping')
+    if len(values) == 1:
+        (block,) = values.values()
+        if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
+            values = block['ros__parameters']
+    return dict(values)
 
 
 # --------------------------------------------------------------------------- reindex
@@ -387,7 +395,7 @@ def reindex(path):
     messages.sort(key=lambda m: m[0])
     tmp = Path(tempfile.mkdtemp(prefix='.reindex_', dir=path.parent)) / path.name
     params = recorded_parameters(path) if (path / PARAMS_SIDECAR).is_file() else {}
-    custom = {PARAMS_KEY: yaml.safe_dump(params)} if params else None
+    custom = {PARAMS_KEY: params_file_text(params)} if params else None
     counts = {}
     try:
         out = BagWriter(tmp, custom_data=custom)
@@ -438,14 +446,17 @@ def _stamp(msg):
     return 0 if h is None else h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 
 
-def _value(topic, msgtype, msg):
+def _value(msgtype, msg, joint_name):
     if msgtype == 'std_msgs/msg/Float64':
         return [msg.data]
     if msgtype == 'sensor_msgs/msg/FluidPressure':
         return [msg.fluid_pressure]
     if msgtype == 'sensor_msgs/msg/JointState':
-        pos = msg.position[0] if len(msg.position) else math.nan
-        vel = msg.velocity[0] if len(msg.velocity) else math.nan
+        # The named joint only (NaN without it: the control loop drops such messages).
+        names = list(msg.name)
+        i = names.index(joint_name) if joint_name in names else -1
+        pos = msg.position[i] if 0 <= i < len(msg.position) else math.nan
+        vel = msg.velocity[i] if 0 <= i < len(msg.velocity) else math.nan
         return [pos, vel]
     if msgtype == 'std_msgs/msg/Float64MultiArray':
         return list(msg.data)
@@ -465,7 +476,7 @@ class Recording:
     another type is refused (:class:`BagError`): its content would be misread.
     """
 
-    def __init__(self, path, topics=None):
+    def __init__(self, path, topics=None, joint_name=JOINT_NAME):
         self.path = Path(path)
         wanted = {t: m for t, m in ARRAY_TOPICS.items() if topics is None or t in topics}
         found = topic_qos(path)
@@ -479,7 +490,7 @@ class Recording:
             except Exception as e:
                 raise BagError(f'{str(path)!r}: cannot decode a {msgtype} message on {topic}: '
                                f'{" ".join(str(e).split())}') from None
-            value = _value(topic, msgtype, msg)
+            value = _value(msgtype, msg, joint_name)
             tt, ss, vv = rows[topic]
             tt.append(t)
             ss.append(_stamp(msg))
@@ -506,13 +517,19 @@ class Recording:
                            + (f' (needed {why})' if why else ''))
 
     def state(self):
-        """Return the ``~/state`` rows as ``{field: array}`` (``parameters.STATE_FIELDS``)."""
+        """
+        Return the ``~/state`` rows as ``{field: array}`` (``control_loop.STATE_FIELDS``).
+
+        Bags of older versions lack the trailing ``position`` column: it reads as NaN.
+        """
         self.require(STATE_TOPIC)
         values = self.series[STATE_TOPIC].values
-        if values.shape[1] < len(STATE_FIELDS):
+        if values.shape[1] < STATE_FIELDS.index('position'):
             raise BagError(f'{STATE_TOPIC} rows have {values.shape[1]} values, expected '
                            f'{len(STATE_FIELDS)} ({",".join(STATE_FIELDS)})')
-        return {n: values[:, i] for i, n in enumerate(STATE_FIELDS)}
+        nan = np.full(len(values), np.nan)
+        return {n: values[:, i] if i < values.shape[1] else nan
+                for i, n in enumerate(STATE_FIELDS)}
 
 
 # --------------------------------------------------------------------------- parameters
@@ -547,25 +564,41 @@ def load_params_files(paths, node='controller'):
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """The controller configuration a replay runs: dataclasses plus the supervisor timeout."""
+    """
+    The controller configuration a replay runs (the controller node's, as dataclasses).
+
+    ``options`` are the algorithm's options as ``(name, value)`` pairs.
+    """
 
     controller: ControllerParams
     actuator: ActuatorParams
-    sensor_timeout: float = 0.1
-    start_armed: bool = True
-    lockstep: bool = False
+    loop: LoopSettings = LoopSettings()
+    options: tuple = ()
+
+    def make_loop(self, start_time=-math.inf):
+        """Return a fresh :class:`ControlLoop` of this configuration."""
+        return ControlLoop(self.controller, self.actuator, self.loop, dict(self.options),
+                           start_time=start_time)
 
 
 def replay_config(values):
-    """Return the :class:`ReplayConfig` of controller parameter ``values`` (ROS names)."""
+    """
+    Return the :class:`ReplayConfig` of controller parameter ``values`` (ROS names).
+
+    Missing names take the node's defaults; unknown names and invalid values are refused with
+    one line, as the controller node refuses them.
+    """
+    specs = {s.name: s for s in controller_specs()}
+    unknown = sorted(set(values) - set(specs) - IGNORED_ROS_PARAMETERS)
+    if unknown:
+        raise BagError(f'unknown controller parameter(s) {", ".join(unknown)}')
+    full = {name: s.default for name, s in specs.items()}
+    full.update({k: v for k, v in values.items() if k in specs})
     try:
-        return ReplayConfig(dataclass_from_values(ControllerParams(), values),
-                            dataclass_from_values(ActuatorParams(), values, 'actuator.'),
-                            float(values.get('sensor_timeout', 0.1)),
-                            bool(values.get('start_armed', True)),
-                            bool(values.get('lockstep', False)))
+        cfg = build_controller_config(full)
     except (ValueError, TypeError) as e:
         raise BagError(f'invalid controller parameters: {" ".join(str(e).split())}') from None
+    return ReplayConfig(cfg.controller, cfg.actuator, cfg.loop, tuple(sorted(cfg.options.items())))
 
 
 # --------------------------------------------------------------------------- replay
@@ -615,15 +648,12 @@ class ReplayResult:
                 'identical_fraction': float(np.mean(d == 0.0))}
 
 
-_BRANCH = {'off': 0.0, 'push': 1.0, 'retreat': -1.0}
-
-
-def _row(t, f_d, f, v, active, u_rec, u, s):
-    if s is None:
-        return (t, f_d, f, v, active, u_rec, u, 0.0, 0.0, 0.0, 0.0, 0.0, -math.inf, math.inf,
-                0.0)
-    return (t, f_d, f, v, active, u_rec, u, s.v_x_raw, s.v_x, s.V_RE, s.V_D,
-            _BRANCH.get(s.branch, 0.0), s.bound_min, s.bound_max, float(s.limited))
+def _row(cycle, u_recorded):
+    c = cycle
+    s = c.state
+    return (c.t, c.f_d, c.f, c.v, 1.0 if c.active else 0.0, u_recorded, c.u, s.v_x_raw, s.v_x,
+            s.V_RE, s.V_D, BRANCH_CODES.get(s.branch, 0.0), s.bound_min, s.bound_max,
+            float(s.limited))
 
 
 def _result(mode, rows):
@@ -635,46 +665,47 @@ def replay_state(recording, config):
     """
     Recompute u from the recorded ``~/state`` inputs (f, f_d, v, active) cycle by cycle.
 
-    The state topic carries exactly the doubles the node fed into ``ForceController.step``,
-    and the node resets the proxy when it becomes active, so with the recorded parameters the
-    recomputed u equals the recorded u bit for bit (the same code on the same doubles). It does
-    not if a state message was lost or parameters were changed during the recording.
+    The state topic carries exactly the doubles the node's control loop fed into the
+    algorithm, and the loop resets the proxy when it becomes active, so with the recorded
+    parameters the recomputed u equals the recorded u bit for bit (the same code on the same
+    doubles). It does not if a state message was lost or parameters were changed during the
+    recording.
     """
     st = recording.state()
-    model = QuasiStaticModel(config.actuator)
-    controller = ForceController(config.controller, model)
+    loop = config.make_loop()
     rows = []
-    was_active = False
     for i in range(len(st['t'])):
-        f, f_d, v = st['f'][i], st['f_d'][i], st['v'][i]
-        active = st['active'][i] == 1.0
-        u, s = 0.0, None
-        if active:
-            if not was_active:
-                controller.reset()
-            try:
-                u = controller.step(f, f_d, v)
-                s = controller.state
-            except ValueError:
-                u = 0.0
-        was_active = active
-        rows.append(_row(st['t'][i], f_d, f, v, float(active), st['u'][i], u, s))
+        c = loop.replay_cycle(st['t'][i], st['f'][i], st['f_d'][i], st['v'][i],
+                              st['active'][i] == 1.0, st['position'][i])
+        rows.append(_row(c, st['u'][i]))
     return _result('state', rows)
 
 
 def _events(recording):
-    # (time ns, order, kind, payload) in the bag's receive order; sensors before a tick with
+    # (time ns, order, kind, index) in the bag's receive order; sensors before a tick with
     # the same timestamp (the node can only use data it has received).
     events = []
     for topic, stream in SENSOR_TOPICS.items():
         s = recording.series[topic]
-        for i in range(len(s)):
-            events.append((int(s.t_ns[i]), 0, stream, i))
+        events.extend((int(s.t_ns[i]), 0, stream, i) for i in range(len(s)))
     if recording.has(TARGET_TOPIC):
         s = recording.series[TARGET_TOPIC]
-        for i in range(len(s)):
-            events.append((int(s.t_ns[i]), 0, 'target', i))
+        events.extend((int(s.t_ns[i]), 0, 'target', i) for i in range(len(s)))
     return events
+
+
+def _feed(loop, recording, kind, i, now):
+    # One recorded message into the control loop, as the node's subscription callback does.
+    s = recording.series[TARGET_TOPIC if kind == 'target' else '/' + kind]
+    if kind == 'target':
+        loop.target(s.values[i, 0])
+    elif kind == 'joint_states':
+        position, velocity = s.values[i, 0], s.values[i, 1]
+        names = (loop.settings.joint_name,) if math.isfinite(position) else ()
+        loop.joint(names, (position,), () if math.isnan(velocity) else (velocity,), now,
+                   int(s.stamp_ns[i]))
+    else:
+        loop.pressure(kind, s.values[i, 0], now, int(s.stamp_ns[i]))
 
 
 def replay_sensors(recording, config, ticks_ns=None):
@@ -683,18 +714,18 @@ def replay_sensors(recording, config, ticks_ns=None):
 
     Real time: each cycle at ``ticks_ns`` (default: the receive times of the recorded
     ``~/state`` messages, else a grid of ``period`` from the first sensor message) uses the
-    latest pressures, joint state and target received before it, the node's velocity estimate
-    (backward difference over the header stamps) and its supervisor (``sensor_timeout`` on the
-    receive times). Approximate for a live recording: the recorder's receive order is not the
-    controller's (DDS latency); exact for a bag played into the node with ``--clock`` when no
-    message is due within the DDS latency of a tick. Lockstep (recorded ``lockstep: true``):
-    cycle k uses the sensor set stamped k T, as the node does, which is exact. The target
-    comes from ``target_force`` or, without it, from the recorded ``~/state`` f_d.
+    latest pressures, joint state and target received before it, through the node's control
+    loop (plausibility, velocity over the header stamps, supervisor on the receive times).
+    Approximate for a live recording: the recorder's receive order is not the controller's
+    (DDS latency); exact for a bag played into the node with ``--clock`` when no message is
+    due within the DDS latency of a tick. Lockstep (recorded ``lockstep: true``): cycle k
+    uses the sensor set stamped k T, as the node does, which is exact. The target comes from
+    ``target_force`` or, without it, from the recorded ``~/state`` f_d.
     """
     recording.require(*SENSOR_TOPICS, why='for a replay from the sensor topics')
     period = config.controller.period
     state = recording.state() if recording.has(STATE_TOPIC) else None
-    if config.lockstep and state is not None:
+    if config.loop.lockstep and state is not None:
         return _replay_lockstep_sensors(recording, config, state)
     if ticks_ns is None:
         if state is not None:
@@ -716,121 +747,59 @@ def replay_sensors(recording, config, ticks_ns=None):
         active = np.flatnonzero(state['active'] == 1.0)
         if active.size:
             start_time = int(ticks_ns[active[0]]) * 1e-9
-    cycle = _Cycle(config, start_time)
+    loop = config.make_loop(start_time)
     events = sorted(_events(recording))
-    head = recording.series['/head_pressure'].values[:, 0]
-    rod = recording.series['/rod_pressure'].values[:, 0]
-    js = recording.series['/joint_states']
-    target = recording.series[TARGET_TOPIC].values[:, 0] if recording.has(TARGET_TOPIC) \
-        else None
+    has_target = recording.has(TARGET_TOPIC)
     rows = []
     j = 0
     for k, tick in enumerate(ticks_ns):
         while j < len(events) and events[j][0] <= tick:
             t_ns, _, kind, i = events[j]
             j += 1
-            now = t_ns * 1e-9
-            if kind == 'head_pressure':
-                cycle.pressure(kind, head[i], now)
-            elif kind == 'rod_pressure':
-                cycle.pressure(kind, rod[i], now)
-            elif kind == 'joint_states':
-                stamp = int(js.stamp_ns[i])
-                cycle.joint(js.values[i], stamp * 1e-9 if stamp > 0 else now, now)
-            elif kind == 'target':
-                cycle.target(target[i])
-        if target is None and f_d_state is not None:
-            cycle.f_d = f_d_state[k]
+            _feed(loop, recording, kind, i, t_ns * 1e-9)
+        if not has_target and f_d_state is not None:
+            loop.target(f_d_state[k])
         now = int(tick) * 1e-9
-        t = state['t'][k] if f_d_state is not None else now
-        rows.append(cycle.run(t, now, u_rec[k]))
+        c = loop.cycle(now)
+        if f_d_state is not None:
+            c = c._replace(t=state['t'][k])
+        rows.append(_row(c, u_rec[k]))
     return _result('sensors', rows)
 
 
-class _Cycle:
-    # The controller node's input handling and cycle (controller_node.py), without ROS.
-
-    def __init__(self, config, start_time=-math.inf):
-        self.config = config
-        self.model = QuasiStaticModel(config.actuator)
-        self.limits = self.model.force_limits()
-        self.controller = ForceController(config.controller, self.model)
-        self.velocity = VelocityEstimator(config.controller.period)
-        self.supervisor = Supervisor(config.sensor_timeout, armed=config.start_armed,
-                                     start_time=start_time)
-        self.p = {'head_pressure': math.nan, 'rod_pressure': math.nan}
-        self.v = 0.0
-        self.f_d = 0.0
-
-    def pressure(self, stream, value, now):
-        if math.isfinite(value):
-            self.p[stream] = absolute_to_gauge(value)
-            self.supervisor.received(stream, now)
-
-    def joint(self, values, t, now):
-        if not math.isfinite(values[0]):
-            return
-        given = len(values) > 1 and math.isfinite(values[1])
-        if self.config.lockstep:    # one sample per period: the node differences by T
-            v_est = self.velocity.update(values[0], None)
-        else:
-            if 'joint_states' in self.supervisor.stale(now):
-                self.velocity.reset()
-            v_est = self.velocity.update(values[0], t)
-        self.v = values[1] if given else v_est
-        self.supervisor.received('joint_states', now)
-
-    def target(self, value):
-        if math.isfinite(value):
-            self.f_d = clamp(value, self.limits)[0]
-
-    def run(self, t, now, u_recorded):
-        decision = self.supervisor.decide(now)
-        f = force_from_pressures(self.p['head_pressure'], self.p['rod_pressure'],
-                                 self.config.actuator)
-        u, s = 0.0, None
-        if decision.active:
-            if decision.reset:
-                self.controller.reset()
-            try:
-                u = self.controller.step(f, self.f_d, self.v)
-                s = self.controller.state
-            except ValueError:
-                u = 0.0
-        return _row(t, self.f_d, f, self.v, float(decision.active), u_recorded, u, s)
-
-
 def _replay_lockstep_sensors(recording, config, state):
-    # Lockstep: cycle k runs on the sensor set stamped t_k (the node's _try_lockstep_step).
+    # Lockstep: cycle k runs on the sensor set stamped t_k (ControlLoop.lockstep_due).
     ticks = recording.series[STATE_TOPIC].t_ns
     active = np.flatnonzero(state['active'] == 1.0)
     start_time = state['t'][active[0]] if active.size else -math.inf
-    cycle = _Cycle(config, start_time)
+    loop = config.make_loop(start_time)
     by_stamp = {}
     for topic, stream in SENSOR_TOPICS.items():
         s = recording.series[topic]
         for i in range(len(s)):
-            by_stamp.setdefault(int(s.stamp_ns[i]), {})[stream] = (s.values[i], s.t_ns[i])
+            by_stamp.setdefault(int(s.stamp_ns[i]), {})[stream] = i
     target = recording.series[TARGET_TOPIC] if recording.has(TARGET_TOPIC) else None
     rows = []
     j = 0
+    nan = math.nan
     for k in range(len(state['t'])):
         t = state['t'][k]
         found = by_stamp.get(int(round(t * 1e9)), {})
         if len(found) < len(SENSOR_TOPICS):
-            rows.append(_row(t, state['f_d'][k], math.nan, math.nan, 0.0, state['u'][k],
-                             math.nan, None))
+            rows.append((t, state['f_d'][k], nan, nan, 0.0, state['u'][k], nan, 0.0, 0.0, 0.0,
+                         0.0, 0.0, -math.inf, math.inf, 0.0))
             continue
-        for stream in ('head_pressure', 'rod_pressure'):
-            cycle.pressure(stream, found[stream][0][0], t)
-        cycle.joint(found['joint_states'][0], t, t)
         if target is not None:
             while j < len(target) and target.t_ns[j] <= ticks[k]:
-                cycle.target(target.values[j, 0])
+                loop.target(target.values[j, 0])
                 j += 1
         else:
-            cycle.f_d = state['f_d'][k]
-        rows.append(cycle.run(t, t, state['u'][k]))
+            loop.target(state['f_d'][k])
+        for stream, i in found.items():
+            _feed(loop, recording, stream, i, t)
+        due = loop.lockstep_due()
+        c = loop.cycle(t if due is None else due)
+        rows.append(_row(c, state['u'][k]))
     return _result('sensors', rows)
 
 

@@ -17,6 +17,8 @@ from dataclasses import fields, is_dataclass, replace
 import math
 from typing import NamedTuple
 
+from hydro_force_control.algorithms import ALGORITHMS
+from hydro_force_control.control_loop import ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
 
@@ -68,7 +70,8 @@ def dataclass_specs(instance, prefix=''):
             name=prefix + f.name, type=kind, default=kind(value) if kind is float else value,
             description=md['description'], unit=md.get('unit', ''),
             min=-INF if lo is None else lo, max=INF if hi is None else hi,
-            min_open=md.get('min_open', False), source=type(instance).__name__))
+            min_open=md.get('min_open', False), read_only=md.get('read_only', False),
+            source=type(instance).__name__))
     return specs
 
 
@@ -103,44 +106,15 @@ def wiring(name, default, description, unit='', lo=-INF, hi=INF, lo_open=False,
                      read_only, '')
 
 
-# --------------------------------------------------------------------------- QoS and topics
-# Quality of service per topic class (see docs/ros.md). The plant *publishes* sensors reliably:
-# a reliable writer also reaches best-effort readers, and lockstep needs no sample lost. The
-# controller reads sensors best effort (like any sensor driver) except in lockstep.
-QOS = {
-    'sensor': {'reliability': 'best_effort', 'depth': 5},
-    'sensor_publisher': {'reliability': 'reliable', 'depth': 5},
-    'sensor_lockstep': {'reliability': 'reliable', 'depth': 10},
-    # Commands: reliable; depth 10 so a relay never loses a sample when two arrive in one wake.
-    'command': {'reliability': 'reliable', 'depth': 10},
-    # Volatile: matches both volatile and transient-local publishers (ros2 topic pub).
-    'target': {'reliability': 'reliable', 'depth': 1},
-    'state': {'reliability': 'reliable', 'depth': 10},
-    'clock': {'reliability': 'reliable', 'depth': 10},
-}
-
-# Layout of the controller's ``~/state`` topic (std_msgs/Float64MultiArray, this order; the
-# labels are also in ``layout.dim[0].label``). ``branch``: 0 off, +1 push, -1 retreat.
-STATE_FIELDS = ('t', 'f_d', 'f', 'u', 'v', 'v_x_raw', 'v_x', 'V_RE', 'V_D', 'branch',
-                'bound_min', 'bound_max', 'limited', 'active', 'armed')
-BRANCH_CODES = {'off': 0.0, 'push': 1.0, 'retreat': -1.0}
-
-# Layout of the plant's ``~/truth`` topic (std_msgs/Float64MultiArray).
-TRUTH_FIELDS = ('t', 'hydraulic_force', 'contact_force', 'position', 'velocity', 'in_contact',
-                'spool', 'pump_pressure', 'head_pressure', 'rod_pressure', 'at_relief',
-                'u_applied')
-
 # --------------------------------------------------------------------------- node tables
 _CONTROLLER_DEFAULTS = ControllerParams()
 
+#: Parameters every rclpy node has (not the package's): allowed in params files and bags.
+IGNORED_ROS_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+
+# The controller node's own rows; the control loop's settings (sensor_timeout, lockstep,
+# plausibility bounds, ...) come from LoopSettings like the physical parameters.
 CONTROLLER_WIRING = [
-    wiring('sensor_timeout', 0.1, 'Pressure/encoder data older than this (or absent) -> u = 0 '
-           'and ERROR on /diagnostics', 's', 0.0, 10.0, lo_open=True),
-    wiring('start_armed', True, 'Armed at startup (else wait for ~/enable true)',
-           read_only=True),
-    wiring('lockstep', False, 'Lockstep: step once per complete sensor set stamped by the '
-           'plant (deterministic replay with use_sim_time) instead of on the timer',
-           read_only=True),
     wiring('target_scenario', '', 'Scenario YAML whose target profile and start_time replace '
            'the target_force topic (evaluated at node time; for lockstep replays)',
            read_only=True),
@@ -149,6 +123,23 @@ CONTROLLER_WIRING = [
     wiring('warn_throttle', 1.0, 'Minimum interval between repeated warnings', 's', 0.0,
            3600.0),
 ]
+
+
+def algorithm_option_specs():
+    """
+    Return one row per option of every registered algorithm: ``<algorithm>.<option>``.
+
+    The default NaN means "not set": the algorithm's own default or tuning rule applies. Only
+    the options of the selected ``algorithm`` may be set (the node refuses others).
+    """
+    rows = []
+    for name, entry in ALGORITHMS.items():
+        for option, (unit, text) in entry.options.items():
+            rows.append(ParamSpec(f'{name}.{option}', float, math.nan,
+                                  f'{text} (algorithm {name!r}; NaN: not set)', unit,
+                                  read_only=True, source=f'algorithm:{name}'))
+    return rows
+
 
 RELAY_WIRING = [
     # The paper's experiments add a 0.3 s software deadtime (Sec. 5.2), the value the
@@ -190,10 +181,55 @@ PLANT_WIRING = [
 
 
 def controller_specs():
-    """Return the controller node's rows: ControllerParams, ``actuator.*``, then wiring."""
+    """
+    Return the controller node's rows.
+
+    ControllerParams, ``actuator.*`` (ActuatorParams), the control loop's LoopSettings, the
+    node's own wiring, then the algorithms' options.
+    """
     return (dataclass_specs(_CONTROLLER_DEFAULTS) + dataclass_specs(ActuatorParams(),
                                                                     'actuator.')
-            + CONTROLLER_WIRING)
+            + dataclass_specs(LoopSettings()) + CONTROLLER_WIRING + algorithm_option_specs())
+
+
+class ControllerConfig(NamedTuple):
+    """Everything the controller node's parameters configure."""
+
+    controller: ControllerParams
+    actuator: ActuatorParams
+    loop: LoopSettings
+    options: dict
+    wiring: dict
+
+
+def build_controller_config(values):
+    """Return the :class:`ControllerConfig` of ``{parameter: value}``; ValueError if invalid."""
+    loop = dataclass_from_values(LoopSettings(), values)
+    options = {}
+    for name in _OPTION_NAMES:
+        value = values[name]
+        if isinstance(value, float) and math.isnan(value):
+            continue
+        algorithm, option = name.split('.', 1)
+        if algorithm != loop.algorithm:
+            raise ValueError(f'{name} is set but algorithm is {loop.algorithm!r}')
+        options[option] = value
+    cfg = ControllerConfig(
+        controller=dataclass_from_values(ControllerParams(), values),
+        actuator=dataclass_from_values(ActuatorParams(), values, 'actuator.'),
+        loop=loop, options=options, wiring={k: values[k] for k in _CONTROLLER_WIRING_NAMES})
+    loop.check_against(cfg.actuator)
+    return cfg
+
+
+def make_loop(cfg, start_time=-math.inf, profile=None):
+    """Return the :class:`ControlLoop` a :class:`ControllerConfig` describes."""
+    return ControlLoop(cfg.controller, cfg.actuator, cfg.loop, cfg.options,
+                       start_time=start_time, profile=profile)
+
+
+_CONTROLLER_WIRING_NAMES = tuple(s.name for s in CONTROLLER_WIRING)
+_OPTION_NAMES = tuple(s.name for s in algorithm_option_specs())
 
 
 def relay_specs():

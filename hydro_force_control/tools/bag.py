@@ -190,7 +190,7 @@ class BagRecorder:
         from rclpy.parameter import parameter_value_to_python
         values = {n: parameter_value_to_python(v) for n, v in zip(self._names, result.values)}
         self.parameters = values
-        text = json.dumps(values, sort_keys=True)   # JSON is YAML, and keeps floats exact
+        text = bagio.params_file_text(values)
         self.writer.set_custom_data(bagio.PARAMS_KEY, text)
         # Written now so that a killed recorder's bag keeps them (reindex restores them).
         (Path(self.writer.path) / bagio.PARAMS_SIDECAR).write_text(text + '\n')

@@ -34,7 +34,8 @@ import time
 from hydro_force_control.bag.bagio import BagError
 from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
                                            ros_arguments)
-from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros.interfaces import TRUTH_FIELDS
 import yaml
 
 
@@ -386,7 +387,7 @@ def main(argv=None):
     scenario = None
     try:
         if args.scenario:
-            from hydro_force_control.sim.simulation import Scenario
+            from hydro_force_control.sim.scenario import Scenario
             scenario = Scenario.from_yaml(args.scenario)
             if args.deadtime:
                 scenario = replace(scenario, deadtime=float(args.deadtime))

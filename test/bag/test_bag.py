@@ -12,9 +12,12 @@ from pathlib import Path
 import shutil
 
 from hydro_force_control.bag import bagio
-from hydro_force_control.ros.parameters import BRANCH_CODES, STATE_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.controller import BRANCH_CODES
 from hydro_force_control.sensing import gauge_to_absolute
-from hydro_force_control.sim.simulation import Scenario, simulate, TargetProfile
+from hydro_force_control.sim.scenario import Scenario
+from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.target import TargetProfile
 from hydro_force_control.tools import bag
 import numpy as np
 import pytest

@@ -15,7 +15,7 @@ import time
 
 from hydro_force_control.bag import bagio
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
-from hydro_force_control.ros.parameters import STATE_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.tools import bag
 import numpy as np
 import pytest
@@ -92,8 +92,11 @@ def test_recorded_run_reads_back_with_rosbags_as_jazzy_writes_it(lockstep_bag):
     assert head['type_description_hash'] == installed_json_hash('sensor_msgs/msg/FluidPressure')
     # The plant publishes sensors reliably (docs/ros.md); endpoint info reports depth 0.
     assert [q['reliability'] for q in head['offered_qos_profiles']] == ['reliable']
-    params = json.loads(info['custom_data'][bagio.PARAMS_KEY])
+    # The recorded parameters are a ROS params file of the controller (loadable as it is).
+    recorded = yaml.safe_load(info['custom_data'][bagio.PARAMS_KEY])
+    params = recorded['controller']['ros__parameters']
     assert params['proxy_viscosity'] == 10000.0 and params['lockstep'] is True
+    assert bagio.load_params_files([lockstep_bag / bagio.PARAMS_SIDECAR]) == params
 
 
 def test_replay_with_recorded_parameters_reproduces_the_commands_exactly(lockstep_bag, tmp_path):

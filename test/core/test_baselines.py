@@ -11,7 +11,9 @@ from hydro_force_control.baselines import (AdmittanceController, PIForceControll
 from hydro_force_control.controller import BRANCH_OFF, ControllerParams, ForceController
 from hydro_force_control.hydraulics import QuasiStaticModel
 from hydro_force_control.study.metrics import evaluate
-from hydro_force_control.sim.simulation import Scenario, simulate, TargetProfile
+from hydro_force_control.sim.scenario import Scenario
+from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.target import TargetProfile
 import pytest
 
 MODEL = QuasiStaticModel()

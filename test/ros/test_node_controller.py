@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.ros.nodes.controller_node import ControllerNode
-from hydro_force_control.ros.parameters import STATE_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import pytest
 from rclpy.parameter import Parameter
@@ -102,17 +102,17 @@ def test_runtime_changes_are_validated_with_a_reason_and_applied_at_a_cycle(ros)
     assert not node.set_parameters([Parameter('actuator.u_b', value=1.5)])[0].successful
     assert not node.set_parameters([Parameter('proxy_mass', value=math.nan)])[0].successful
     assert not node.set_parameters([Parameter('lockstep', value=True)])[0].successful  # read-only
-    assert node.controller.params == ControllerParams()
-    controller = node.controller
+    assert node.loop.algorithm.params == ControllerParams()
+    controller = node.loop.algorithm
     ok = node.set_parameters([Parameter('estimated_deadtime', value=0.5),
                               Parameter('actuator.A_h', value=9e-4)])[0]
     assert ok.successful, ok.reason
-    assert node.controller.params.estimated_deadtime == 0.3     # not before the cycle
+    assert node.loop.algorithm.params.estimated_deadtime == 0.3     # not before the cycle
     ros.spin_for(0.05)
-    assert node.controller is controller     # same object: proxy and energy history kept
-    assert node.controller.params.estimated_deadtime == 0.5
-    assert node.controller.params.window_length == 50
-    assert node.actuator.A_h == 9e-4 and node.controller.model.params.A_h == 9e-4
+    assert node.loop.algorithm is controller     # same object: proxy and energy history kept
+    assert node.loop.algorithm.params.estimated_deadtime == 0.5
+    assert node.loop.algorithm.params.window_length == 50
+    assert node.loop.actuator.A_h == 9e-4 and node.loop.algorithm.model.params.A_h == 9e-4
     # use_sim_time belongs to rclpy: the callback must not refuse it.
     assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
 
@@ -168,10 +168,10 @@ def test_non_finite_messages_are_dropped(ros):
     rig.p_head = math.nan
     rig.wait_matched()
     rig.target(math.inf)
-    assert ros.spin_until(lambda: rig.node._dropped > 5 and len(rig.commands) > 5, 3.0)
+    assert ros.spin_until(lambda: rig.node.loop.counts['dropped_messages'] > 5 and len(rig.commands) > 5, 3.0)
     assert all(u == 0.0 for u in rig.commands)      # head pressure never valid: stale
-    assert rig.node._f_d == 0.0
-    assert 'head_pressure' in rig.node.supervisor.stale(rig.node._now())
+    assert rig.node.loop.f_d == 0.0
+    assert 'head_pressure' in rig.node.loop.supervisor.stale(rig.node._now())
 
 
 def test_target_outside_force_limits_is_clamped(ros):
@@ -179,10 +179,10 @@ def test_target_outside_force_limits_is_clamped(ros):
     rig.wait_matched()
     rig.target(1e6)
     lo, hi = QuasiStaticModel().force_limits()
-    assert ros.spin_until(lambda: rig.node._f_d == hi, 3.0)
+    assert ros.spin_until(lambda: rig.node.loop.f_d == hi, 3.0)
     rig.target(-1e6)
-    assert ros.spin_until(lambda: rig.node._f_d == lo, 3.0)
-    assert rig.node._clamped == 2
+    assert ros.spin_until(lambda: rig.node.loop.f_d == lo, 3.0)
+    assert rig.node.loop.counts['clamped_targets'] == 2
 
 
 def test_enable_service_disarms_to_zero_and_rearms(ros):
@@ -193,7 +193,7 @@ def test_enable_service_disarms_to_zero_and_rearms(ros):
     future = rig.enable.call_async(SetBool.Request(data=False))
     assert ros.spin_until(future.done, 3.0) and future.result().success
     ros.spin_for(0.05)
-    assert rig.commands[-1] == 0.0 and not rig.node.supervisor.armed
+    assert rig.commands[-1] == 0.0 and not rig.node.loop.supervisor.armed
     assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.WARN, 1.0)
     future = rig.enable.call_async(SetBool.Request(data=True))
     assert ros.spin_until(future.done, 3.0)

@@ -11,7 +11,7 @@ import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hydro_force_control.ros.parameters import QOS
+from hydro_force_control.ros.interfaces import QOS
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -49,7 +49,9 @@ def descriptor(spec):
     unit = '' if spec.unit in ('', '1') else f' [{spec.unit}]'
     d = ParameterDescriptor(description=spec.description + unit, type=_PARAM_TYPES[spec.type],
                             read_only=spec.read_only)
-    if spec.type is float:
+    if spec.type is float and math.isnan(spec.default):
+        pass    # "not set" (an algorithm option): no range can hold NaN; the builder checks it
+    elif spec.type is float:
         # Open lower bounds cannot be expressed in a FloatingPointRange; the builder checks them.
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
                                                      to_value=float(spec.max), step=0.0)]
@@ -96,7 +98,8 @@ class ParameterGlue:
 
     def _check_open(self, name, value):
         s = self.specs[name]
-        if s.type in (float, int) and s.min_open and not value > s.min:
+        if s.type in (float, int) and s.min_open and not math.isnan(value) \
+                and not value > s.min:
             raise ConfigError(f'parameter {name} must be > {s.min:g}, got {value!r}')
 
     def _on_set(self, params):

@@ -1,0 +1,394 @@
+"""
+One cycle of the force controller, for the controller node, ``simulate()`` and bag replay.
+
+:class:`ControlLoop` owns everything between the sensor messages and the valve command: the
+conversion of absolute pressures to the force ``f = A_h p_h - A_r p_r``, the plausibility check
+of every sample (:class:`LoopSettings`), the encoder velocity estimate, the target clamp, the
+fail-closed supervisor (stale or absent data, disarmed, before ``start_time`` -> ``u = 0``), the
+lockstep stamp matching, the algorithm's ``step`` (paper eq. 13/36 or a baseline, by name from
+:mod:`hydro_force_control.algorithms`) and the state record of the cycle (:data:`STATE_FIELDS`).
+
+The ROS node converts messages and calls these methods; ``simulate()`` calls the same methods
+with the plant's measurements; bag replay calls them with the recorded messages. A behaviour
+seen in one is therefore the behaviour of the others, bit for bit in lockstep. No ROS import.
+"""
+
+from dataclasses import dataclass, fields, replace
+import math
+from typing import NamedTuple
+
+from hydro_force_control.algorithms import ALGORITHMS, make_controller
+from hydro_force_control.controller import BRANCH_CODES, ControllerParams, INITIAL_STATE
+from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
+from hydro_force_control.sensing import (absolute_to_gauge, ATMOSPHERIC_PRESSURE,
+                                         force_from_pressures, VelocityEstimator)
+from hydro_force_control.spec import check_field_ranges, INF, param
+from hydro_force_control.supervisor import clamp, SENSOR_STREAMS, Supervisor
+
+#: Layout of one cycle's record: the controller node's ``~/state`` topic
+#: (std_msgs/Float64MultiArray, this order), bag replay's columns and the offline trace.
+#: ``branch``: :data:`~hydro_force_control.controller.BRANCH_CODES`; ``active``/``armed``: 0/1;
+#: ``position``: the encoder position (m) the cycle used.
+STATE_FIELDS = ('t', 'f_d', 'f', 'u', 'v', 'v_x_raw', 'v_x', 'V_RE', 'V_D', 'branch',
+                'bound_min', 'bound_max', 'limited', 'active', 'armed', 'position')
+
+#: Name of the cylinder's joint in ``sensor_msgs/JointState`` (the plant publishes it).
+JOINT_NAME = 'cylinder'
+
+PRESSURE_STREAMS = SENSOR_STREAMS[:2]
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """
+    How the control loop treats its inputs (SI units; the controller node's parameters).
+
+    The plausibility bounds reject a sample before it reaches the controller: absolute chamber
+    pressure within ``[pressure_min, pressure_max]``, encoder position within
+    ``[position_min, position_max]``, and no larger change from the last accepted sample than
+    ``max_pressure_change`` / ``max_position_change`` (while that sample is fresh). A rejected
+    sample changes nothing; its stream goes stale after ``sensor_timeout`` and the valve closes.
+    """
+
+    sensor_timeout: float = param(
+        0.1, 'Pressure/encoder data older than this (or absent, or rejected as implausible) '
+        '-> u = 0 and ERROR on /diagnostics', 's', 0.0, 10.0)
+    start_armed: bool = param(True, 'Armed at startup (else wait for ~/enable true)',
+                              read_only=True)
+    lockstep: bool = param(False, 'Lockstep: step once per complete sensor set stamped by the '
+                           'plant (deterministic replay with use_sim_time) instead of on the '
+                           'timer', read_only=True)
+    algorithm: str = param('paper', 'Force-control algorithm: ' + ', '.join(ALGORITHMS)
+                           + " ('paper' is eq. 13, or eq. 36 with stabilizer_enabled)",
+                           read_only=True)
+    joint_name: str = param(JOINT_NAME, 'Joint of joint_states that is the cylinder rod; '
+                            'messages without it are dropped', read_only=True)
+    pressure_min: float = param(
+        2.0e4, 'Lowest plausible absolute chamber pressure (a broken wire reads ~0 Pa)', 'Pa')
+    pressure_max: float = param(
+        4.0e6, 'Highest plausible absolute chamber pressure (above every relief pressure)',
+        'Pa')
+    position_min: float = param(-0.01, 'Lowest plausible rod position (stroke start minus a '
+                                'margin)', 'm', -INF)
+    position_max: float = param(0.21, 'Highest plausible rod position (stroke end plus a '
+                                'margin)', 'm', -INF)
+    max_pressure_change: float = param(
+        1.5e6, 'Largest plausible change of a chamber pressure from one sample to the next',
+        'Pa')
+    max_position_change: float = param(
+        0.02, 'Largest plausible change of the rod position from one sample to the next', 'm')
+
+    def __post_init__(self):
+        check_field_ranges(self)
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f'algorithm must be one of {", ".join(ALGORITHMS)}, '
+                             f'got {self.algorithm!r}')
+        if not self.joint_name:
+            raise ValueError('joint_name must not be empty')
+        if not self.pressure_min < self.pressure_max:
+            raise ValueError(f'pressure_min ({self.pressure_min:g} Pa) must be < pressure_max '
+                             f'({self.pressure_max:g} Pa)')
+        if not self.position_min < self.position_max:
+            raise ValueError(f'position_min ({self.position_min:g} m) must be < position_max '
+                             f'({self.position_max:g} m)')
+
+    def check_against(self, actuator):
+        """Raise ``ValueError`` unless ``pressure_max`` lies above ``actuator``'s reliefs."""
+        relief = max(actuator.P_hM, actuator.P_rM, actuator.P_M) + ATMOSPHERIC_PRESSURE
+        if not self.pressure_max > relief:
+            raise ValueError(f'pressure_max ({self.pressure_max:g} Pa absolute) must be above '
+                             f'the highest relief pressure ({relief:g} Pa absolute)')
+
+
+class Cycle(NamedTuple):
+    """
+    What one cycle computed: inputs, command, the algorithm's state, supervision (SI units).
+
+    ``state`` is the algorithm's ``ControllerState`` (the idle state when inactive);
+    ``reason`` why the valve is closed ('' when active); ``fault`` the error of a cycle that
+    failed (the valve is then closed too).
+    """
+
+    t: float
+    f_d: float
+    f: float
+    u: float
+    v: float
+    position: float
+    state: object
+    active: bool
+    armed: bool
+    reason: str
+    fault: str
+    stale: tuple = ()
+
+    def row(self):
+        """Return the record in :data:`STATE_FIELDS` order (floats)."""
+        s = self.state
+        return (self.t, self.f_d, self.f, self.u, self.v, s.v_x_raw, s.v_x, s.V_RE, s.V_D,
+                BRANCH_CODES.get(s.branch, 0.0), s.bound_min, s.bound_max, float(s.limited),
+                1.0 if self.active else 0.0, 1.0 if self.armed else 0.0, self.position)
+
+
+class ControlLoop:
+    """
+    The controller's input handling and one cycle per :meth:`cycle` (see the module doc).
+
+    ``controller``: :class:`ControllerParams`; ``actuator``: the controller's model of the
+    circuit (:class:`ActuatorParams`); ``settings``: :class:`LoopSettings`; ``options``: the
+    algorithm's own tuning values (a mapping); ``start_time`` (s): the valve stays closed
+    before it; ``profile``: a callable ``f_d(t)`` (N) that replaces the target input.
+    Input methods return ``''`` when the sample was used, else a one-line reason (the caller
+    may log it); counters in :attr:`counts`.
+    """
+
+    def __init__(self, controller=None, actuator=None, settings=None, options=None,
+                 start_time=-math.inf, profile=None):
+        self.settings = settings if settings is not None else LoopSettings()
+        self.actuator = actuator if actuator is not None else ActuatorParams()
+        self.settings.check_against(self.actuator)
+        self.model = QuasiStaticModel(self.actuator)
+        self.options = dict(options or {})
+        params = controller if controller is not None else ControllerParams()
+        self.algorithm = make_controller(self.settings.algorithm, params, self.model,
+                                         self.options)
+        self.controller_params = params
+        self._uses_position = bool(getattr(self.algorithm, 'uses_position', False))
+        self.velocity = VelocityEstimator(params.period)
+        self.supervisor = Supervisor(self.settings.sensor_timeout,
+                                     armed=self.settings.start_armed, start_time=start_time)
+        self.limits = self.model.force_limits()
+        self.profile = profile
+        self.pressures = {s: math.nan for s in PRESSURE_STREAMS}
+        self.position = math.nan
+        self.v = 0.0
+        self.f_d = 0.0
+        self.counts = {'cycles': 0, 'dropped_messages': 0, 'clamped_targets': 0,
+                       'implausible_samples': 0, 'wrong_joint_messages': 0, 'faults': 0,
+                       'saturated': 0, 'limited': 0}
+        self.rejected = {}      # stream -> why its last sample was refused (until accepted)
+        self._accepted = {}     # stream -> (value, receive time) of the last accepted sample
+        self._stamps = {}
+        self._last_step_ns = -1
+        self._reset_pending = False
+        self.last = None
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def period(self):
+        """Return the control period T (s)."""
+        return self.controller_params.period
+
+    def reconfigure(self, controller=None, actuator=None, sensor_timeout=None):
+        """
+        Apply new parameters between cycles, without a jump in the command.
+
+        The algorithm keeps its proxy when it supports ``set_params`` (the paper's controller);
+        otherwise it is rebuilt and reset at the next active cycle.
+        """
+        if actuator is not None and actuator != self.actuator:
+            self.settings.check_against(actuator)
+            self.actuator = actuator
+            self.model = QuasiStaticModel(actuator)
+            self.limits = self.model.force_limits()
+            if hasattr(self.algorithm, 'model'):
+                self.algorithm.model = self.model
+        if controller is not None and controller != self.controller_params:
+            if hasattr(self.algorithm, 'set_params'):
+                self.algorithm.set_params(controller)
+            else:
+                self.algorithm = make_controller(self.settings.algorithm, controller,
+                                                 self.model, self.options)
+                self._reset_pending = True
+            self.controller_params = controller
+            self.velocity.period = controller.period
+        if sensor_timeout is not None:
+            self.supervisor.set_timeout(sensor_timeout)
+            self.settings = replace(self.settings, sensor_timeout=sensor_timeout)
+
+    def arm(self, armed=True):
+        """Arm or disarm; arming resets the proxy on the next active cycle."""
+        self.supervisor.arm(armed)
+
+    # ------------------------------------------------------------------ inputs
+    def pressure(self, stream, p_absolute, now, stamp_ns=0):
+        """
+        Take an absolute chamber pressure (Pa) of ``stream`` received at ``now`` (s).
+
+        ``stamp_ns`` is the message's header stamp (used in lockstep).
+        """
+        if not _is_number(p_absolute):
+            self.counts['dropped_messages'] += 1
+            return f'dropped non-finite {stream} {p_absolute!r}'
+        s = self.settings
+        why = self._implausible(stream, p_absolute, now, s.pressure_min, s.pressure_max,
+                                s.max_pressure_change, 'Pa')
+        if why:
+            return why
+        self.pressures[stream] = absolute_to_gauge(p_absolute)
+        self._received(stream, now, stamp_ns)
+        return ''
+
+    def joint(self, names, positions, velocities, now, stamp_ns=0):
+        """
+        Take a joint state: the entry named ``settings.joint_name`` (position m, velocity m/s).
+
+        Without a velocity the rod velocity is the backward difference of the positions: over
+        the header stamps in real time (restarted after a gap), over ``period`` in lockstep.
+        """
+        name = self.settings.joint_name
+        try:
+            i = list(names).index(name)
+        except ValueError:
+            self.counts['wrong_joint_messages'] += 1
+            return f'dropped joint_states without joint {name!r} (names: {list(names)})'
+        if i >= len(positions) or not _is_number(positions[i]):
+            self.counts['dropped_messages'] += 1
+            return f'dropped joint_states without a finite position for {name!r}'
+        given = i < len(velocities)
+        if given and not _is_number(velocities[i]):
+            self.counts['dropped_messages'] += 1
+            return f'dropped non-finite joint_states velocity {velocities[i]!r}'
+        position = positions[i]
+        s = self.settings
+        why = self._implausible('joint_states', position, now, s.position_min, s.position_max,
+                                s.max_position_change, 'm')
+        if why:
+            return why
+        if s.lockstep:
+            # One sample per period in lockstep: difference over T exactly.
+            v_est = self.velocity.update(position, None)
+        else:
+            if self.supervisor.is_stale('joint_states', now):
+                # Differencing across a gap would invent a velocity: start over.
+                self.velocity.reset()
+            v_est = self.velocity.update(position, stamp_ns * 1e-9 if stamp_ns > 0 else now)
+        self.position = position
+        self.v = velocities[i] if given else v_est
+        self._received('joint_states', now, stamp_ns)
+        return ''
+
+    def target(self, f_d):
+        """Take a target force (N); non-finite values are dropped, others clamped."""
+        if not _is_number(f_d):
+            self.counts['dropped_messages'] += 1
+            return f'dropped non-finite target_force {f_d!r}'
+        clamped, outside = clamp(f_d, self.limits)
+        self.f_d = clamped
+        if outside:
+            self.counts['clamped_targets'] += 1
+            return (f'target_force {f_d!r} N outside force_limits() {self.limits}; '
+                    f'clamped to {clamped!r} N')
+        return ''
+
+    def _implausible(self, stream, value, now, lo, hi, max_change, unit):
+        # A sample outside the bounds, or too far from the last fresh accepted one, is refused
+        # before it touches anything: the proxy, the energy window and the velocity estimate.
+        why = ''
+        if value < lo:
+            why = f'{value:.6g} {unit} below the plausible minimum {lo:.6g} {unit}'
+        elif value > hi:
+            why = f'{value:.6g} {unit} above the plausible maximum {hi:.6g} {unit}'
+        else:
+            last = self._accepted.get(stream)
+            if last is not None and 0.0 <= now - last[1] <= self.settings.sensor_timeout \
+                    and abs(value - last[0]) > max_change:
+                why = (f'{value:.6g} {unit} jumps {value - last[0]:+.6g} {unit} from '
+                       f'{last[0]:.6g} {unit} (more than {max_change:.6g} {unit} per sample)')
+        if why:
+            self.counts['implausible_samples'] += 1
+            self.rejected[stream] = why
+            return f'rejected implausible {stream}: {why}'
+        self._accepted[stream] = (value, now)
+        self.rejected.pop(stream, None)
+        return ''
+
+    def _received(self, stream, now, stamp_ns):
+        if self.settings.lockstep:
+            self._stamps[stream] = stamp_ns
+            self.supervisor.received(stream, stamp_ns * 1e-9)
+        else:
+            self.supervisor.received(stream, now)
+
+    def lockstep_due(self):
+        """
+        Return ``t_k`` when every stream holds the same new stamp (lockstep), else None.
+
+        ``t_k = k T`` exactly as ``simulate()`` computes it (the stamp carries k T to the ns).
+        """
+        ns = None
+        for s in self.supervisor.streams:
+            got = self._stamps.get(s)
+            if got is None or (ns is not None and got != ns):
+                return None
+            ns = got
+        if ns is None or ns <= self._last_step_ns:
+            return None
+        self._last_step_ns = ns
+        period = self.period
+        return round(ns * 1e-9 / period) * period
+
+    # ------------------------------------------------------------------ the cycle
+    def cycle(self, now):
+        """Run one control cycle at ``now`` (s) on the latest inputs; return a :class:`Cycle`."""
+        decision = self.supervisor.decide(now)
+        f = force_from_pressures(self.pressures['head_pressure'],
+                                 self.pressures['rod_pressure'], self.actuator)
+        f_d = self.f_d
+        if self.profile is not None:
+            f_d = clamp(self.profile(now), self.limits)[0]
+        reason = decision.reason
+        if decision.stale:
+            notes = [f'{s} (last sample rejected: {self.rejected[s]})'
+                     for s in decision.stale if s in self.rejected]
+            if notes:
+                reason += '; ' + '; '.join(notes)
+        return self._control(now, f, f_d, self.v, self.position, decision.active,
+                             decision.reset, reason, decision.stale)
+
+    def replay_cycle(self, t, f, f_d, v, active, position=math.nan):
+        """
+        Run one cycle on recorded inputs (a ``~/state`` row): no sensor handling.
+
+        The proxy is reset where ``active`` turns true, as :meth:`cycle` does.
+        """
+        was = self.last is not None and self.last.active
+        return self._control(t, f, f_d, v, position, active, active and not was,
+                             '' if active else 'recorded inactive')
+
+    def _control(self, now, f, f_d, v, position, active, reset, reason, stale=()):
+        u, state, fault = 0.0, INITIAL_STATE, ''
+        if active:
+            try:
+                if reset or self._reset_pending:
+                    self.algorithm.reset()
+                    self._reset_pending = False
+                if self._uses_position:
+                    u = self.algorithm.step(f, f_d, v, position)
+                else:
+                    u = self.algorithm.step(f, f_d, v)
+                state = self.algorithm.state
+                if not (_is_number(u) and -1.0 <= u <= 1.0):
+                    raise ValueError(f'command {u!r} outside [-1, 1]')
+            except Exception as e:     # noqa: B902 (no input may raise out of a cycle)
+                # Fail closed: this cycle commands 0 and the proxy restarts from rest next time.
+                u, state = 0.0, INITIAL_STATE
+                fault = f'control step failed ({type(e).__name__}: {e}); valve closed (u = 0)'
+                self.counts['faults'] += 1
+                self._reset_pending = True
+            else:
+                self.counts['saturated'] += abs(u) >= 1.0
+                self.counts['limited'] += state.limited != 0
+        self.counts['cycles'] += 1
+        self.last = Cycle(now, f_d, f, u, v, position, state, active and not fault,
+                          self.supervisor.armed, reason if not fault else fault, fault, stale)
+        return self.last
+
+
+def _is_number(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def settings_fields():
+    """Return the names of the :class:`LoopSettings` fields (the node parameters)."""
+    return tuple(f.name for f in fields(LoopSettings))
