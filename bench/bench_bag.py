@@ -7,7 +7,7 @@ Run with ``python -m bench.bench_bag`` (``make bench`` sets the ROS environment)
   the package's eight 100 Hz topics published by this process at 1x, 10x, 20x and 40x their
   rates for a few seconds; printed: messages/s offered and recorded, and the loss;
 * offline replay speed: a simulated 22 s E3 run written as a bag (sensors, target, state),
-  decoded (:class:`bagio.Recording`) and replayed from the state topic (exact) and from the
+  decoded (:class:`recording.Recording`) and replayed from the state topic (exact) and from the
   sensor topics; printed: recorded seconds per wall second.
 """
 
@@ -20,8 +20,9 @@ import sys
 import tempfile
 import time
 
-from hydro_force_control.bag import bagio
+from hydro_force_control.bag import recording, replay, storage
 from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros import interfaces
 from hydro_force_control.ros.interfaces import TRUTH_FIELDS
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.scenario import Scenario
@@ -92,9 +93,9 @@ def record_throughput():
             time.sleep(1.0)
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=30)
-            info = bagio.bag_info(out)
+            info = storage.bag_info(out)
             got = sum(c for t, (_, c) in info['topics'].items()
-                      if t in bagio.PACKAGE_TOPICS and t != '/diagnostics')
+                      if t in interfaces.PACKAGE_TOPICS and t != '/diagnostics')
             print(f'record {speed:3d}x topic rates: offered {sent / wall:8.0f} msg/s, recorded '
                   f'{got / wall:8.0f} msg/s, lost {sent - got:6d} of {sent}', flush=True)
     finally:
@@ -105,12 +106,12 @@ def record_throughput():
 
 
 def _write_sim_bag(path, trace):
-    ts = bagio.typestore()
+    ts = storage.typestore()
     T = ts.types
-    w = bagio.BagWriter(path)
+    w = storage.BagWriter(path)
     for topic in ('/head_pressure', '/rod_pressure', '/joint_states', '/target_force',
                   '/controller/state'):
-        w.add_topic(topic, bagio.PACKAGE_TOPICS[topic], [bagio.make_qos()])
+        w.add_topic(topic, interfaces.PACKAGE_TOPICS[topic], [storage.make_qos()])
 
     def header(ns):
         return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
@@ -147,14 +148,14 @@ def replay_speed():
         path = Path(tmp) / 'e3'
         _write_sim_bag(path, trace)
         t0 = time.perf_counter()
-        rec = bagio.Recording(path)
+        rec = recording.Recording(path)
         decode = time.perf_counter() - t0
-        config = bagio.ReplayConfig(scenario.controller, scenario.actuator)
+        config = replay.ReplayConfig(scenario.controller, scenario.actuator)
         t0 = time.perf_counter()
-        exact = bagio.replay_state(rec, config)
+        exact = replay.replay_state(rec, config)
         state = time.perf_counter() - t0
         t0 = time.perf_counter()
-        bagio.replay_sensors(rec, config)
+        replay.replay_sensors(rec, config)
         sensors = time.perf_counter() - t0
     n = sum(len(s) for s in rec.series.values())
     du = float(np.max(np.abs(exact.u - trace.u_cmd)))

@@ -7,9 +7,9 @@ Goal (issue 3): >= 20x real time on one core; the whole E0-E5 suite in under a m
 import tempfile
 import time
 
-from hydro_force_control.study.experiments import experiment_path, load_experiment, main as run_all
 from hydro_force_control.sim.plant import HydraulicPlant
 from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.study.experiments import experiment_path, load_experiment, main as run_all
 
 
 def main():

@@ -31,8 +31,8 @@ import subprocess
 import sys
 import time
 
-from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import numpy as np
 

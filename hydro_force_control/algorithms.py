@@ -16,8 +16,8 @@ Names: ``'paper'`` (eq. 13 or 36 by ``stabilizer_enabled``), and the baselines o
 
 from typing import Dict, NamedTuple, Protocol, runtime_checkable, Tuple
 
-from hydro_force_control.baselines import (AdmittanceController, PIForceController,
-                                           ProxyLargeBx, SmithPredictorProxy)
+from hydro_force_control.baselines import (AdmittanceController, PIForceController, ProxyLargeBx,
+                                           SmithPredictorProxy)
 from hydro_force_control.controller import ControllerState, ForceController
 
 
@@ -115,4 +115,3 @@ def make_controller(name, params, model, options=None):
 def option_names(name):
     """Return the option names of algorithm ``name``."""
     return tuple(ALGORITHMS[name].options)
-

@@ -213,7 +213,7 @@ class ControlLoop:
     # ------------------------------------------------------------------ inputs
     def pressure(self, stream, p_absolute, now, stamp_ns=0):
         """
-        Take an absolute chamber pressure (Pa) of ``stream`` received at ``now`` (s).
+        Take a sample of ``stream``: absolute chamber pressure in Pa, received at ``now`` (s).
 
         ``stamp_ns`` is the message's header stamp (used in lockstep).
         """
@@ -312,7 +312,7 @@ class ControlLoop:
 
     def lockstep_due(self):
         """
-        Return ``t_k`` when every stream holds the same new stamp (lockstep), else None.
+        Return the cycle time when every stream holds the same new stamp (lockstep), else None.
 
         ``t_k = k T`` exactly as ``simulate()`` computes it (the stamp carries k T to the ns).
         """

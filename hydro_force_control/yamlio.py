@@ -46,5 +46,5 @@ def load_yaml(path):
 
 
 def parse_yaml(text):
-    """Return the YAML document ``text`` parsed with the YAML-1.2 float rules of :func:`load_yaml`."""
+    """Return the YAML document ``text`` parsed with the float rules of :func:`load_yaml`."""
     return yaml.load(text, Loader=_Loader)

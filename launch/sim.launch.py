@@ -8,7 +8,7 @@ Built from the same node table as the ``bringup`` tool (``hydro_force_control.ro
 """
 
 from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, PACKAGE,
-                                           parameter_overrides, params_file)
+                                               parameter_overrides, params_file)
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration

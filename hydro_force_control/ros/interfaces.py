@@ -72,7 +72,7 @@ class Service(NamedTuple):
 
 TOPICS = (
     Topic('target_force', '/target_force', 'std_msgs/msg/Float64', 'target', 'user',
-          ('controller',), 'f_d, N (clamped to the model\'s force limits, with a warning)'),
+          ('controller',), "f_d, N (clamped to the model's force limits, with a warning)"),
     Topic('head_pressure', '/head_pressure', 'sensor_msgs/msg/FluidPressure',
           'sensor_publisher', 'plant', ('controller',),
           '**absolute** Pa (gauge = value - 101325 Pa), head chamber', sub_qos='sensor',
@@ -110,11 +110,17 @@ SERVICES = (
 )
 
 _BY_PATH = {t.path: t for t in TOPICS}
+_SERVICES = {s.path: s for s in SERVICES}
 
 
 def topic(path):
     """Return the :class:`Topic` at ``path`` (e.g. ``'/valve_command'``)."""
     return _BY_PATH[path]
+
+
+def service(path):
+    """Return the :class:`Service` at ``path`` (e.g. ``'/controller/enable'``)."""
+    return _SERVICES[path]
 
 
 def topics_of(node, direction):
@@ -150,7 +156,8 @@ def render_topic_table():
     for t in TOPICS:
         qos = _qos_text(t.qos)
         if t.sub_qos:
-            qos += f' (subscribers: {_qos_text(t.sub_qos)}; lockstep: {_qos_text("sensor_lockstep")})'
+            lockstep = _qos_text('sensor_lockstep')
+            qos += f' (subscribers: {_qos_text(t.sub_qos)}; lockstep: {lockstep})'
         subs = ', '.join(t.subscribers) or '(tools, bags)'
         rows.append((f'`{t.name}`', t.msgtype.replace('/msg/', '/'), t.publisher, subs, qos,
                      t.meaning))

@@ -1,1 +1,1 @@
-"""The simulated machine: plant parameters and presets, the plant, scenarios and the offline loop."""
+"""The simulated machine: plant parameters and presets, the plant, scenarios, the offline loop."""

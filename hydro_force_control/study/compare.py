@@ -29,11 +29,11 @@ import time
 from typing import Optional
 
 from hydro_force_control.algorithms import make_controller
-from hydro_force_control.study.experiments import Experiment, run_experiment
 from hydro_force_control.hydraulics import QuasiStaticModel
-from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.resources import config_dir
+from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
+from hydro_force_control.study.experiments import Experiment, run_experiment
 from hydro_force_control.yamlio import load_yaml
 import numpy as np
 

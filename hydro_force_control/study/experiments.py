@@ -18,11 +18,11 @@ import sys
 import time
 from typing import Tuple
 
-from hydro_force_control.study.metrics import evaluate
-from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.resources import scenario_dir
+from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.yamlio import load_yaml
 
 EXPERIMENT_IDS = ('E0', 'E1', 'E2', 'E3', 'E4', 'E5')

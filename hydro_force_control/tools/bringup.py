@@ -31,11 +31,11 @@ import sys
 import tempfile
 import time
 
-from hydro_force_control.bag.bagio import BagError
-from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
-                                           ros_arguments)
+from hydro_force_control.bag import BagError
 from hydro_force_control.control_loop import STATE_FIELDS
-from hydro_force_control.ros.interfaces import TRUTH_FIELDS
+from hydro_force_control.ros.interfaces import RECORD_REQUIRED, TRUTH_FIELDS
+from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
+                                               ros_arguments)
 import yaml
 
 
@@ -107,14 +107,9 @@ def start_nodes(arguments, extra_files=None, log_dir=None):
     return procs
 
 
-# Topics a recording must have subscribed before a run starts (the rest join when they can).
-RECORD_REQUIRED = ('/head_pressure', '/rod_pressure', '/joint_states', '/valve_command',
-                   '/valve_command_delayed', '/controller/state', '/plant/truth')
-
-
 def start_recorder(directory, log_dir=None):
     """Start ``bag record -o directory`` (the package's topics) as a child process."""
-    from hydro_force_control.bag.bagio import check_output_dir
+    from hydro_force_control.bag.storage import check_output_dir
     check_output_dir(directory)
     out = open(Path(log_dir) / 'bag_record.log', 'w') if log_dir is not None else None
     proc = subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', 'record',

@@ -11,9 +11,10 @@ import os
 from pathlib import Path
 import shutil
 
-from hydro_force_control.bag import bagio
+from hydro_force_control.bag import BagError, recording, replay, storage
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.controller import BRANCH_CODES
+from hydro_force_control.ros import interfaces
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
@@ -21,8 +22,8 @@ from hydro_force_control.target import TargetProfile
 from hydro_force_control.tools import bag
 import numpy as np
 import pytest
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
-from rosbags.interfaces import QosTime
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
@@ -31,7 +32,7 @@ TS = get_typestore(Stores.ROS2_JAZZY)
 INF = QosTime(9223372036, 854775807)
 RELIABLE = Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE, INF,
                INF, QosLiveliness.AUTOMATIC, INF, False)
-PACKAGE_TYPES = sorted(set(bagio.PACKAGE_TOPICS.values()) | {'rosgraph_msgs/msg/Clock'})
+PACKAGE_TYPES = sorted(set(interfaces.PACKAGE_TOPICS.values()) | {'rosgraph_msgs/msg/Clock'})
 
 
 def installed_json_hash(msgtype):
@@ -73,13 +74,13 @@ def write_bag(path, trace, t0_ns=1_000_000_000, with_state=True, params=None):
     period_ns = 10_000_000
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         if params is not None:
-            w.set_custom_data(bagio.PARAMS_KEY, json.dumps(params))
+            w.set_custom_data(storage.PARAMS_KEY, json.dumps(params))
         conns = {}
         for topic in ('/head_pressure', '/rod_pressure', '/joint_states', '/target_force',
                       '/controller/state', '/valve_command'):
             if not with_state and topic in ('/controller/state', '/valve_command'):
                 continue
-            conns[topic] = w.add_connection(topic, bagio.PACKAGE_TOPICS[topic], typestore=TS,
+            conns[topic] = w.add_connection(topic, interfaces.PACKAGE_TOPICS[topic], typestore=TS,
                                             offered_qos_profiles=[RELIABLE])
         for k in range(len(trace)):
             # Sensors half a period before cycle k (the order a node sees them in).
@@ -119,15 +120,15 @@ def sim_bag(tmp_path_factory):
 
 @pytest.mark.parametrize('msgtype', PACKAGE_TYPES)
 def test_installed_type_hashes_equal_the_rosbags_rihs01_computation(msgtype):
-    assert bagio.installed_type_hash(msgtype) == installed_json_hash(msgtype)
+    assert storage.installed_type_hash(msgtype) == installed_json_hash(msgtype)
     assert TS.hash_rihs01(msgtype) == installed_json_hash(msgtype)
 
 
 def test_state_replay_of_a_simulated_run_reproduces_its_commands_bit_for_bit(sim_bag):
     path, trace, scenario = sim_bag
-    rec = bagio.Recording(path)
-    config = bagio.ReplayConfig(scenario.controller, scenario.actuator)
-    result = bagio.replay_state(rec, config)
+    rec = recording.Recording(path)
+    config = replay.ReplayConfig(scenario.controller, scenario.actuator)
+    result = replay.replay_state(rec, config)
     # Same inputs (CDR carries the doubles exactly), same arithmetic: identical doubles.
     np.testing.assert_array_equal(result.u, trace.u_cmd)
     np.testing.assert_array_equal(result.v_x, trace.v_x)
@@ -136,9 +137,9 @@ def test_state_replay_of_a_simulated_run_reproduces_its_commands_bit_for_bit(sim
 
 def test_sensor_replay_of_a_simulated_run_reproduces_its_commands(sim_bag):
     path, trace, scenario = sim_bag
-    rec = bagio.Recording(path)
-    config = bagio.ReplayConfig(scenario.controller, scenario.actuator)
-    result = bagio.replay_sensors(rec, config)
+    rec = recording.Recording(path)
+    config = replay.ReplayConfig(scenario.controller, scenario.actuator)
+    result = replay.replay_sensors(rec, config)
     active = trace.active
     # The force goes through absolute FluidPressure ((p + 101325) - 101325: ~1e-13 N) and the
     # velocity is differenced over integer-nanosecond stamps (~1e-16 relative).
@@ -157,7 +158,7 @@ def test_replay_command_writes_csv_bag_metrics_plot_and_other_viscosity_differs(
                                                'replay.png'}
     with Reader(out / 'bag') as r:
         topics = {c.topic: c.msgcount for c in r.connections}
-    assert topics[bagio.REPLAY_COMMAND_TOPIC] == len(trace) == topics['/valve_command']
+    assert topics[replay.REPLAY_COMMAND_TOPIC] == len(trace) == topics['/valve_command']
     params = tmp_path / 'viscous.yaml'
     params.write_text('controller:\n  ros__parameters:\n    proxy_viscosity: 40000.0\n')
     out2 = tmp_path / 'viscous'
@@ -181,7 +182,7 @@ def test_plot_and_export_of_a_bag(sim_bag, tmp_path):
 
 def test_reindex_recovers_the_flushed_part_of_a_killed_writers_bag(tmp_path):
     path = tmp_path / 'killed'
-    w = bagio.BagWriter(path)
+    w = storage.BagWriter(path)
     w.add_topic('/target_force', 'std_msgs/msg/Float64', [RELIABLE])
     for k in range(150):
         data = serialize('std_msgs/msg/Float64', data=float(k))
@@ -193,9 +194,9 @@ def test_reindex_recovers_the_flushed_part_of_a_killed_writers_bag(tmp_path):
     dead = tmp_path / 'dead'
     shutil.copytree(path, dead)
     assert not (dead / 'metadata.yaml').exists()
-    with pytest.raises(bagio.BagError, match='reindex'):
-        bagio.open_reader(dead)
-    assert bagio.reindex(dead) == {'/target_force': 100}
+    with pytest.raises(BagError, match='reindex'):
+        storage.open_reader(dead)
+    assert storage.reindex(dead) == {'/target_force': 100}
     with Reader(dead) as r:
         values = [TS.deserialize_cdr(d, c.msgtype).data for c, _, d in r.messages()]
         assert r.connections[0].ext.offered_qos_profiles == [RELIABLE]
@@ -260,7 +261,7 @@ def test_bags_without_the_needed_topics_or_with_unknown_types_are_refused(tmp_pa
 
 def test_writer_metadata_is_version_9_mcap_with_installed_hashes(tmp_path):
     path = tmp_path / 'meta'
-    w = bagio.BagWriter(path, custom_data={'k': 'v'})
+    w = storage.BagWriter(path, custom_data={'k': 'v'})
     w.add_topic('/head_pressure', 'sensor_msgs/msg/FluidPressure', [RELIABLE])
     w.write('/head_pressure', 5, serialize('sensor_msgs/msg/FluidPressure', header=header(5),
                                            fluid_pressure=1.0, variance=0.0))

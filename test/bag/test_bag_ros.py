@@ -13,9 +13,10 @@ import subprocess
 import sys
 import time
 
-from hydro_force_control.bag import bagio
-from hydro_force_control.ros.nodegraph import NODES, ros_arguments
+from hydro_force_control.bag import recording, replay, storage
 from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros import interfaces
+from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 from hydro_force_control.tools import bag
 import numpy as np
 import pytest
@@ -72,7 +73,7 @@ def test_recorded_run_reads_back_with_rosbags_as_jazzy_writes_it(lockstep_bag):
     with Reader(lockstep_bag) as r:
         conns = {c.topic: c for c in r.connections}
         for topic, count in expected.items():
-            assert conns[topic].msgtype == bagio.PACKAGE_TOPICS[topic]
+            assert conns[topic].msgtype == interfaces.PACKAGE_TOPICS[topic]
             assert conns[topic].msgcount == count, topic
             assert conns[topic].digest == installed_json_hash(conns[topic].msgtype)
         stamps = {}
@@ -93,10 +94,10 @@ def test_recorded_run_reads_back_with_rosbags_as_jazzy_writes_it(lockstep_bag):
     # The plant publishes sensors reliably (docs/ros.md); endpoint info reports depth 0.
     assert [q['reliability'] for q in head['offered_qos_profiles']] == ['reliable']
     # The recorded parameters are a ROS params file of the controller (loadable as it is).
-    recorded = yaml.safe_load(info['custom_data'][bagio.PARAMS_KEY])
+    recorded = yaml.safe_load(info['custom_data'][storage.PARAMS_KEY])
     params = recorded['controller']['ros__parameters']
     assert params['proxy_viscosity'] == 10000.0 and params['lockstep'] is True
-    assert bagio.load_params_files([lockstep_bag / bagio.PARAMS_SIDECAR]) == params
+    assert storage.load_params_files([lockstep_bag / storage.PARAMS_SIDECAR]) == params
 
 
 def test_replay_with_recorded_parameters_reproduces_the_commands_exactly(lockstep_bag, tmp_path):
@@ -150,8 +151,8 @@ def test_rosbags_bag_played_into_a_sim_time_controller_matches_offline_replay(
     # The controller ticks on its 100 Hz timer on the /clock time: one cycle per 10 ms once
     # the clock runs (the first ticks follow the jump from 0 to the bag's start).
     assert len(live) > 150
-    config = bagio.replay_config({})
-    offline = bagio.replay_sensors(bagio.Recording(path), config, ticks_ns=ticks)
+    config = replay.replay_config({})
+    offline = replay.replay_sensors(recording.Recording(path), config, ticks_ns=ticks)
     active = live[:, si['active']] == 1.0
     assert active.sum() > 100
     # Every sensor message is due 5 ms before a tick. A cycle whose inputs the node had

@@ -5,14 +5,13 @@ import math
 
 from hydro_force_control.algorithms import ALGORITHMS, make_controller
 from hydro_force_control.analysis import PAPER_RIG, recommend_proxy_viscosity
-from hydro_force_control.baselines import (AdmittanceController, PIForceController,
-                                           ProxyLargeBx, RIG_DEADTIME, SmithPredictorProxy,
-                                           valve_velocity_gain)
+from hydro_force_control.baselines import (AdmittanceController, PIForceController, ProxyLargeBx,
+                                           RIG_DEADTIME, SmithPredictorProxy, valve_velocity_gain)
 from hydro_force_control.controller import BRANCH_OFF, ControllerParams, ForceController
 from hydro_force_control.hydraulics import QuasiStaticModel
-from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.target import TargetProfile
 import pytest
 

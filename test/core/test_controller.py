@@ -3,9 +3,9 @@
 import dataclasses
 import math
 
-from hydro_force_control.controller import (
-    BRANCH_OFF, BRANCH_PUSH, BRANCH_RETREAT, ControllerParams, energy_window_length,
-    ForceController)
+from hydro_force_control.controller import (BRANCH_OFF, BRANCH_PUSH, BRANCH_RETREAT,
+                                            ControllerParams, energy_window_length,
+                                            ForceController)
 from hydro_force_control.hydraulics import QuasiStaticModel
 import pytest
 

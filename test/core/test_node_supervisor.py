@@ -7,8 +7,8 @@ from pathlib import Path
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
 from hydro_force_control.ros.parameters import (controller_specs, dataclass_from_values,
-                                            dataclass_specs, plant_specs,
-                                            relay_specs, render_parameter_tables)
+                                                dataclass_specs, plant_specs, relay_specs,
+                                                render_parameter_tables)
 from hydro_force_control.sensing import (ATMOSPHERIC_PRESSURE, force_from_pressures,
                                          through_fluid_pressure, VelocityEstimator)
 from hydro_force_control.supervisor import clamp, Supervisor, Throttle

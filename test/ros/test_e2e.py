@@ -13,8 +13,8 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from hydro_force_control.ros.nodegraph import NODES, parameter_overrides, ros_arguments
 from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros.nodegraph import NODES, parameter_overrides, ros_arguments
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.target import TargetProfile

@@ -6,10 +6,10 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.ros.nodes.controller_node import ControllerNode
-from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import pytest
 from rclpy.parameter import Parameter
@@ -168,7 +168,8 @@ def test_non_finite_messages_are_dropped(ros):
     rig.p_head = math.nan
     rig.wait_matched()
     rig.target(math.inf)
-    assert ros.spin_until(lambda: rig.node.loop.counts['dropped_messages'] > 5 and len(rig.commands) > 5, 3.0)
+    counts = rig.node.loop.counts
+    assert ros.spin_until(lambda: counts['dropped_messages'] > 5 and len(rig.commands) > 5, 3.0)
     assert all(u == 0.0 for u in rig.commands)      # head pressure never valid: stale
     assert rig.node.loop.f_d == 0.0
     assert 'head_pressure' in rig.node.loop.supervisor.stale(rig.node._now())

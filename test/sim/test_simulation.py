@@ -3,10 +3,10 @@
 import math
 
 from hydro_force_control.controller import ControllerParams
-from hydro_force_control.study.experiments import EXPERIMENT_IDS, experiment_path, load_experiment
 from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate, Trace, TRACE_FIELDS
+from hydro_force_control.study.experiments import EXPERIMENT_IDS, experiment_path, load_experiment
 from hydro_force_control.target import TargetProfile
 import numpy as np
 import pytest

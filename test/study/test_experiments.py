@@ -9,9 +9,9 @@ repeated loss of contact, "converges" is settling into the 5 % band and staying 
 from dataclasses import replace
 import math
 
-from hydro_force_control.study.experiments import (
-    experiment_path, load_experiment, main, run_experiment, with_plant_preset)
 from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.study.experiments import (experiment_path, load_experiment, main,
+                                                   run_experiment, with_plant_preset)
 import numpy as np
 import pytest
 

@@ -2,11 +2,11 @@
 
 import math
 
-from hydro_force_control.study.metrics import (
-    chirp_cycles, contact_losses, dominant_frequency, evaluate, onset_delays, plateau_metrics)
 from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import Trace, TRACE_FIELDS
+from hydro_force_control.study.metrics import (chirp_cycles, contact_losses, dominant_frequency,
+                                               evaluate, onset_delays, plateau_metrics)
 from hydro_force_control.target import TargetProfile
 import numpy as np
 import pytest

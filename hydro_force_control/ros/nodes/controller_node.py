@@ -1,5 +1,5 @@
 """
-Force controller node: a thin rclpy adapter over :class:`~hydro_force_control.control_loop.ControlLoop`.
+Force controller node: a thin rclpy adapter over the control loop (``control_loop.ControlLoop``).
 
 Subscribes ``target_force``, ``head_pressure``, ``rod_pressure`` and ``joint_states``; publishes
 ``valve_command`` every ``period`` on the node clock and ``~/state`` every cycle; ``~/enable``
@@ -15,22 +15,24 @@ implausible, when a cycle fails, and while another node publishes on ``valve_com
 from array import array
 import math
 
-from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.control_loop import STATE_FIELDS
-from hydro_force_control.ros.nodes.common import (
-    ConfigError, diagnostic_array, drop_event_handlers, ERROR, OK, ParameterGlue, qos,
-    QosWatch, run, seconds, stamp_nanoseconds, WARN)
+from hydro_force_control.ros.interfaces import COMMAND_TOPIC, service, STATE_TOPIC, TARGET_TOPIC
+from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
+                                                  drop_event_handlers, ERROR, OK, ParameterGlue,
+                                                  publisher, QosWatch, run, seconds,
+                                                  stamp_nanoseconds, subscription, WARN)
 from hydro_force_control.ros.parameters import (build_controller_config as build_config,
                                                 controller_specs, make_loop)
 from hydro_force_control.supervisor import Throttle
 from rclpy.node import Node
-from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
 DIAGNOSTIC_NAME = 'hydro_force_control: controller'
+
+
 class ControllerNode(Node):
-    """The proxy-based force controller (eqs. 13/36, or a baseline) with fail-closed supervision."""
+    """The proxy force controller (eqs. 13/36, or a baseline) with fail-closed supervision."""
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -55,18 +57,18 @@ class ControllerNode(Node):
         self._no_subscriber = False
         self._subscribers = 0
 
-        sensor_qos = qos('sensor_lockstep' if self.lockstep else 'sensor')
-        self.pub_u = self.create_publisher(Float64, 'valve_command', qos('command'))
-        self.pub_state = self.create_publisher(Float64MultiArray, '~/state', qos('state'))
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                              qos('diagnostics'))
-        self.create_subscription(Float64, 'target_force', self._on_target, qos('target'))
-        self.create_subscription(FluidPressure, 'head_pressure',
-                                 lambda m: self._on_pressure('head_pressure', m), sensor_qos)
-        self.create_subscription(FluidPressure, 'rod_pressure',
-                                 lambda m: self._on_pressure('rod_pressure', m), sensor_qos)
-        self.create_subscription(JointState, 'joint_states', self._on_joint, sensor_qos)
-        self.create_service(SetBool, '~/enable', self._on_enable)
+        # Endpoints from the interface table (ros/interfaces.py); sensors reliable in lockstep.
+        sensor_qos = 'sensor_lockstep' if self.lockstep else None
+        self.pub_u = publisher(self, COMMAND_TOPIC)
+        self.pub_state = publisher(self, STATE_TOPIC)
+        self.pub_diag = publisher(self, '/diagnostics')
+        subscription(self, TARGET_TOPIC, self._on_target)
+        subscription(self, '/head_pressure', lambda m: self._on_pressure('head_pressure', m),
+                     sensor_qos)
+        subscription(self, '/rod_pressure', lambda m: self._on_pressure('rod_pressure', m),
+                     sensor_qos)
+        subscription(self, '/joint_states', self._on_joint, sensor_qos)
+        self.create_service(SetBool, service('/controller/enable').name, self._on_enable)
         # Built once and mutated each cycle (publish serializes at once, so reuse is safe).
         self._u_msg = Float64()
         self._state_msg = Float64MultiArray()

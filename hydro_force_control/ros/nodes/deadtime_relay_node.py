@@ -18,8 +18,9 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.deadtime import delay_samples, DelayLine, TimedDelayQueue
-from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, finite, OK,
-                                              ParameterGlue, qos, QosWatch, run, seconds, WARN)
+from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, finite,
+                                                  OK, ParameterGlue, qos, QosWatch, run, seconds,
+                                                  WARN)
 from hydro_force_control.ros.parameters import relay_specs
 from rclpy.node import Node
 from std_msgs.msg import Float64

@@ -19,13 +19,13 @@ from array import array
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
-                                              drop_event_handlers, finite, OK, ParameterGlue,
-                                              qos, QosWatch, run, seconds, WARN)
 from hydro_force_control.ros.interfaces import TRUTH_FIELDS
+from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
+                                                  drop_event_handlers, finite, OK, ParameterGlue,
+                                                  qos, QosWatch, run, seconds, WARN)
 from hydro_force_control.ros.parameters import dataclass_from_values, plant_specs, PLANT_WIRING
-from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
 from hydro_force_control.sensing import gauge_to_absolute
+from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState

@@ -1,0 +1,323 @@
+"""
+The rclpy side of ``bag record`` and ``bag play``: a recorder node and a player (no rosbag2).
+
+:class:`BagRecorder` subscribes to the package's topics (``ros/interfaces.py``) with the QoS
+their publishers offer and writes raw CDR to a rosbag2 mcap bag with ``bag.storage``, together
+with the controller's parameters; :func:`play` republishes a bag with its timing, optionally
+driving ``/clock``. rclpy is imported inside the functions, so the module imports without ROS.
+"""
+
+import importlib
+import math
+from pathlib import Path
+import sys
+import time
+
+from hydro_force_control.bag import BagError, CommandError, storage
+from hydro_force_control.ros import interfaces
+
+RECORDER_NAME = 'bag_recorder'
+PLAYER_NAME = 'bag_player'
+# Subscription depth of the recorder: a burst of this many messages per topic is absorbed
+# while the executor writes (the package's topics run at 100 Hz, lockstep at ~400 Hz).
+RECORD_DEPTH = 1000
+FLUSH_PERIOD = 1.0      # s of wall time between mcap chunk flushes (loss bound when killed)
+DISCOVERY_PERIOD = 0.1  # s between topic discovery passes
+
+
+# --------------------------------------------------------------------------- rclpy glue
+def _qos_from_profile(q):
+    """Return the rosbags Qos of an rclpy QoSProfile (as Jazzy stores offered profiles)."""
+    return storage.make_qos(int(q.history), q.depth, int(q.reliability), int(q.durability),
+                            q.deadline.nanoseconds, q.lifespan.nanoseconds, int(q.liveliness),
+                            q.liveliness_lease_duration.nanoseconds,
+                            q.avoid_ros_namespace_conventions)
+
+
+def _subscription_qos(offered):
+    """Return a QoSProfile that matches every offered profile (rosbag2's adaptive choice)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    reliable = all(q.reliability.name == 'RELIABLE' for q in offered)
+    transient = bool(offered) and all(q.durability.name == 'TRANSIENT_LOCAL' for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+def _publisher_qos(offered):
+    """Return the QoSProfile to replay a topic with, from its recorded offered profiles."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    best_effort = any(q.reliability.name == 'BEST_EFFORT' for q in offered)
+    transient = bool(offered) and all(q.durability.name == 'TRANSIENT_LOCAL' for q in offered)
+    # Endpoint info reports history "unknown" and depth 0; keep a queue for bursts.
+    depth = max([q.depth for q in offered] + [10])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+def _message_class(msgtype):
+    pkg, _, name = msgtype.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    except (ImportError, AttributeError):
+        raise BagError(f'unknown message type {msgtype}: the Python package {pkg} is not '
+                       'installed') from None
+
+
+def _hidden(topic):
+    return any(part.startswith('_') for part in topic.split('/') if part)
+
+
+class BagRecorder:
+    """
+    An rclpy node that records topics into a :class:`storage.BagWriter` as raw CDR bytes.
+
+    Topics are subscribed once a publisher is discovered, with the type and RIHS01 hash the
+    publishers announce and a QoS that matches all of them (reliable only if every publisher
+    is); the publishers' QoS are stored as ``offered_qos_profiles``. Timestamps are the node
+    clock at reception (sim time with ``use_sim_time``). The controller's parameters are read
+    once with the ``get_parameters`` service of ``params_node``.
+    """
+
+    def __init__(self, context, writer, topics=None, all_topics=False, use_sim_time=False,
+                 params_node='/controller', name=RECORDER_NAME):
+        from rclpy.clock import Clock, ClockType
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        self.node = Node(name, context=context, parameter_overrides=[
+            Parameter('use_sim_time', value=bool(use_sim_time))])
+        self.writer = writer
+        self.topics = None if all_topics else list(topics or interfaces.PACKAGE_TOPICS)
+        self.counts = {}
+        self.subscriptions = {}
+        self.skipped = set()
+        self.params_node = params_node
+        self.parameters = None
+        self._params_future = None
+        self._clock = self.node.get_clock()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # Wall-clock timers: under sim time a standing /clock must not stop discovery or flushes.
+        self.node.create_timer(DISCOVERY_PERIOD, self.discover, clock=steady)
+        self.node.create_timer(FLUSH_PERIOD, self.writer.flush, clock=steady)
+        self.discover()
+
+    def discover(self):
+        """Subscribe to the wanted topics that have publishers now."""
+        types = dict(self.node.get_topic_names_and_types())
+        wanted = self.topics if self.topics is not None else [
+            t for t in types if not _hidden(t)]
+        for topic in wanted:
+            if topic in self.subscriptions or topic in self.skipped or topic not in types:
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            infos = [i for i in infos if i.node_name != self.node.get_name()]
+            if not infos:
+                continue
+            msgtype = types[topic][0]
+            if not storage.known_type(msgtype):
+                if self.topics is not None:
+                    raise BagError(f'topic {topic} has unknown message type {msgtype}')
+                print(f'bag record: skipping {topic}: unknown message type {msgtype}',
+                      file=sys.stderr)
+                self.skipped.add(topic)
+                continue
+            cls = _message_class(msgtype)
+            hashes = {str(i.topic_type_hash) for i in infos} - {'INVALID'}
+            rihs01 = sorted(hashes)[0] if hashes else None
+            offered = [i.qos_profile for i in infos]
+            self.writer.add_topic(topic, msgtype, [_qos_from_profile(q) for q in offered],
+                                  rihs01)
+            self.counts[topic] = 0
+            self.subscriptions[topic] = self.node.create_subscription(
+                cls, topic, lambda data, t=topic: self._on_message(t, data),
+                _subscription_qos(offered), raw=True)
+        self._fetch_parameters()
+
+    def _on_message(self, topic, data):
+        self.writer.write(topic, self._clock.now().nanoseconds, data)
+        self.counts[topic] += 1
+
+    def _fetch_parameters(self):
+        if self.parameters is not None or not self.params_node:
+            return
+        if self._params_future is None:
+            names = {(ns.rstrip('/') + '/' + n) for n, ns in
+                     self.node.get_node_names_and_namespaces()}
+            if self.params_node not in names:
+                return
+            from rcl_interfaces.srv import GetParameters, ListParameters
+            self._list = self.node.create_client(ListParameters,
+                                                 self.params_node + '/list_parameters')
+            self._get = self.node.create_client(GetParameters,
+                                                self.params_node + '/get_parameters')
+            if not (self._list.service_is_ready() and self._get.service_is_ready()):
+                self._params_future = None
+                return
+            self._params_future = self._list.call_async(ListParameters.Request())
+            self._params_stage = 'list'
+            return
+        if not self._params_future.done():
+            return
+        result = self._params_future.result()
+        from rcl_interfaces.srv import GetParameters
+        if self._params_stage == 'list':
+            self._names = list(result.result.names)
+            self._params_future = self._get.call_async(GetParameters.Request(names=self._names))
+            self._params_stage = 'get'
+            return
+        from rclpy.parameter import parameter_value_to_python
+        values = {n: parameter_value_to_python(v) for n, v in zip(self._names, result.values)}
+        self.parameters = values
+        text = storage.params_file_text(values)
+        self.writer.set_custom_data(storage.PARAMS_KEY, text)
+        # Written now so that a killed recorder's bag keeps them (reindex restores them).
+        (Path(self.writer.path) / storage.PARAMS_SIDECAR).write_text(text + '\n')
+
+    def destroy(self):
+        """Destroy the node (the writer is closed by the caller)."""
+        self.node.destroy_node()
+
+
+def record(output, topics=None, all_topics=False, duration=None, use_sim_time=False,
+           params_node='/controller', args=None):
+    """Record until SIGINT/SIGTERM or ``duration`` (s, wall); return ``{topic: count}``."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    storage.check_output_dir(output)
+    context = Context()
+    rclpy.init(context=context, args=args)
+    writer = None
+    recorder = None
+    try:
+        writer = storage.BagWriter(output)
+        executor = SingleThreadedExecutor(context=context)
+        recorder = BagRecorder(context, writer, topics, all_topics, use_sim_time, params_node)
+        executor.add_node(recorder.node)
+        end = math.inf if duration is None else time.monotonic() + duration
+        try:
+            while time.monotonic() < end and context.ok():
+                executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        return dict(recorder.counts)
+    finally:
+        # Whatever ended the recording, the bag gets its summary and metadata.yaml.
+        if writer is not None:
+            writer.close()
+        if recorder is not None:
+            recorder.destroy()
+        rclpy.try_shutdown(context=context)
+
+
+# --------------------------------------------------------------------------- play
+def _parse_remaps(remaps):
+    out = {}
+    for r in remaps or ():
+        src, sep, dst = r.partition(':=')
+        if not sep or not src or not dst:
+            raise CommandError(f'--remap {r!r}: expected from:=to')
+        out[src] = dst
+    return out
+
+
+def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, delay=0.0,
+         args=None, wait_for_subscribers=0.0):
+    """
+    Publish a bag's messages with their recorded timing scaled by ``rate``; return counts.
+
+    ``clock_hz`` also publishes ``/clock`` at that rate (wall) with the bag time (a recorded
+    ``/clock`` is then not replayed). Messages are loaded into memory first.
+    ``wait_for_subscribers`` (s): first wait up to this long until every publisher (and
+    ``/clock``) has a matched subscriber (Fast DDS may take seconds to discover a participant).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    if not (rate > 0 and math.isfinite(rate)):
+        raise CommandError(f'--rate must be > 0, got {rate!r}')
+    if clock_hz is not None and not (clock_hz > 0 and math.isfinite(clock_hz)):
+        raise CommandError(f'--clock must be > 0 Hz, got {clock_hz!r}')
+    remap = _parse_remaps(remaps)
+    recorded = storage.topic_qos(path)
+    if topics:
+        missing = [t for t in topics if t not in recorded]
+        if missing:
+            raise BagError(f'bag {str(path)!r} has no topic {", ".join(missing)}')
+    selected = {t: v for t, v in recorded.items() if not topics or t in topics}
+    if clock_hz is not None:
+        selected.pop('/clock', None)
+    classes = {t: _message_class(m) for t, (m, _) in selected.items()}
+    messages = [(t, topic, data) for topic, _, t, data, _ in
+                storage.raw_messages(path, set(selected))]
+    context = Context()
+    rclpy.init(context=context, args=args)
+    node = Node(PLAYER_NAME, context=context)
+    counts = dict.fromkeys(selected, 0)
+    try:
+        pubs = {t: node.create_publisher(classes[t], remap.get(t, t),
+                                         _publisher_qos(selected[t][1])) for t in selected}
+        clock_pub = None
+        if clock_hz is not None:
+            from rosgraph_msgs.msg import Clock
+            clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10))
+        end = time.monotonic() + wait_for_subscribers
+        waiting = list(pubs.values()) + ([clock_pub] if clock_pub is not None else [])
+        while time.monotonic() < end and context.ok() and not all(
+                p.get_subscription_count() > 0 for p in waiting):
+            time.sleep(0.01)
+        # Give late joiners the time to discover the publishers (ros2 bag play --delay).
+        end = time.monotonic() + delay
+        while time.monotonic() < end and context.ok():
+            time.sleep(min(0.01, max(0.0, end - time.monotonic())))
+        if not messages:
+            return counts
+        t0 = messages[0][0]
+        while True:
+            _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context)
+            if not loop:
+                break
+        return counts
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return counts
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
+    from rosgraph_msgs.msg import Clock
+    wall0 = time.monotonic()
+    clock_step_wall = 1.0 / clock_hz if clock_hz else math.inf
+    clock_step_ns = clock_step_wall * rate * 1e9
+    n_clock = 0
+    i = 0
+    clock_msg = Clock()
+    end_ns = messages[-1][0]
+    while context.ok():
+        msg_due = wall0 + (messages[i][0] - t0) / rate * 1e-9 if i < len(messages) else math.inf
+        clock_due = wall0 + n_clock * clock_step_wall if clock_pub is not None else math.inf
+        if i >= len(messages) and (clock_pub is None or t0 + n_clock * clock_step_ns > end_ns):
+            return
+        due = min(msg_due, clock_due)
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(min(wait, 0.05))
+            continue
+        if msg_due <= clock_due and (n_clock > 0 or clock_pub is None):
+            # Messages first (after the first /clock, so that nothing is received at time 0):
+            # at equal times the node sees the data before the clock tick.
+            t, topic, data = messages[i]
+            pubs[topic].publish(data)
+            counts[topic] += 1
+            i += 1
+        else:
+            ns = int(t0 + round(n_clock * clock_step_ns))
+            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
+            clock_pub.publish(clock_msg)
+            n_clock += 1
