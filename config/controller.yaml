@@ -1,5 +1,5 @@
 # Force controller: the paper's values (Sec. 5.1, Table 1), generated from the
-# ControllerParams / ActuatorParams defaults (test_node_launch checks they still agree).
+# ControllerParams / ActuatorParams defaults (test/ros/test_config_files.py checks they agree).
 # Floats need a decimal point: a YAML 5 is an integer and is refused by a double parameter.
 controller:
   ros__parameters:

@@ -35,6 +35,7 @@ argument.
 from dataclasses import dataclass
 import math
 
+from hydro_force_control.spec import check_finite
 import numpy as np
 import scipy.linalg
 import scipy.optimize
@@ -48,24 +49,15 @@ PAPER_A_H = 8.04e-4
 PAPER_A_R = 5.50e-4
 
 
-def _number(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
-    return value
-
-
 def _positive(name, value):
-    value = _number(name, value)
+    value = check_finite(name, value)
     if value <= 0.0:
         raise ValueError(f'{name} must be positive, got {value!r}')
     return value
 
 
 def _nonnegative(name, value):
-    value = _number(name, value)
+    value = check_finite(name, value)
     if value < 0.0:
         raise ValueError(f'{name} must be non-negative, got {value!r}')
     return value
@@ -500,7 +492,7 @@ def recommend(deadtime, phase_margin_deg, *, M, B, M_x, K_r, W_0, B_x=None, B_x_
     returned ``B_x`` is on the feasible side. A ``B_x`` argument is ignored (``**PAPER_RIG``).
     """
     deadtime = _nonnegative('deadtime', deadtime)
-    target = _number('phase_margin_deg', phase_margin_deg)
+    target = check_finite('phase_margin_deg', phase_margin_deg)
     if not 0.0 < target < 180.0:
         raise ValueError(f'phase_margin_deg must be in (0, 180), got {phase_margin_deg!r}')
     B_x_min = _positive('B_x_min', B_x_min)

@@ -32,6 +32,7 @@ from hydro_force_control.analysis import PAPER_RIG, recommend_proxy_viscosity
 from hydro_force_control.controller import (BRANCH_OFF, ControllerState, energy_window_length,
                                             ForceController, INITIAL_STATE)
 from hydro_force_control.hydraulics import QuasiStaticModel
+from hydro_force_control.spec import check_finite
 
 #: The rig's own deadtime from command to motion (s), paper Sec. 5.2 (Fig. 8).
 RIG_DEADTIME = 0.03
@@ -50,10 +51,7 @@ def _check_inputs(**values):
 
 def _option(name, value, positive=True, upper=math.inf):
     """Return ``value`` as a float, or raise ``ValueError`` naming the option."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value):
-        raise ValueError(f'option {name} must be a finite number, got {value!r}')
-    value = float(value)
+    value = check_finite(f'option {name}', value)
     if positive and not value > 0.0:
         raise ValueError(f'option {name} must be > 0, got {value!r}')
     if not positive and value < 0.0:

@@ -149,17 +149,6 @@ def make_qos(history=1, depth=10, reliability=1, durability=2, deadline_ns=INFIN
                bool(avoid_ros_namespace_conventions))
 
 
-def qos_dict(q):
-    """Return a rosbags ``Qos`` as plain rmw enum integers and nanoseconds."""
-    def ns(t):
-        return min(t.sec * 1_000_000_000 + t.nsec, INFINITE_NS)
-    return {'history': q.history.value, 'depth': q.depth, 'reliability': q.reliability.value,
-            'durability': q.durability.value, 'deadline_ns': ns(q.deadline),
-            'lifespan_ns': ns(q.lifespan), 'liveliness': q.liveliness.value,
-            'liveliness_lease_ns': ns(q.liveliness_lease_duration),
-            'avoid_ros_namespace_conventions': q.avoid_ros_namespace_conventions}
-
-
 def check_output_dir(path):
     """Raise :class:`BagError` unless ``path`` does not exist or is an empty directory."""
     path = Path(path)
@@ -937,9 +926,8 @@ def plot_trace(trace, path, title='', replayed=None):
 
     ``replayed`` (a :class:`ReplayResult`) adds the recomputed command and proxy velocity.
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    from hydro_force_control.study.plotting import pyplot
+    plt = pyplot()
     t = trace.t
     fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     ax[0].plot(t, trace.f_d, 'k--', lw=1, label='target f_d')

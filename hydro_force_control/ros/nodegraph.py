@@ -10,6 +10,8 @@ parameters.
 from typing import NamedTuple
 
 from hydro_force_control.resources import config_dir, PACKAGE  # noqa: F401 (launch uses it)
+from hydro_force_control.sim.plant import ENVIRONMENTS, PRESETS
+from hydro_force_control.text import one_of
 
 
 class NodeEntry(NamedTuple):
@@ -31,24 +33,37 @@ class NodeEntry(NamedTuple):
 NODES = (
     NodeEntry('controller', 'controller', 'hydro_force_control.ros.nodes.controller_node',
               'controller.yaml', (('lockstep', 'lockstep'),)),
-    NodeEntry('deadtime_relay', 'deadtime_relay', 'hydro_force_control.ros.nodes.deadtime_relay_node',
-              'deadtime_relay.yaml', (('deadtime', 'deadtime'), ('lockstep', 'lockstep'))),
+    NodeEntry('deadtime_relay', 'deadtime_relay',
+              'hydro_force_control.ros.nodes.deadtime_relay_node', 'deadtime_relay.yaml',
+              (('deadtime', 'deadtime'), ('lockstep', 'lockstep'))),
     NodeEntry('plant', 'plant', 'hydro_force_control.ros.nodes.plant_node', 'plant.yaml',
               (('preset', 'preset'), ('environment', 'environment'), ('lockstep', 'lockstep')),
               sim_time=False),
 )
 
-# Launch arguments: name -> (default, description). Empty defaults leave the params file's value.
-LAUNCH_ARGUMENTS = {
-    'deadtime': ('', 'Software deadtime of the relay, s (e.g. 0.3)'),
-    'preset': ('', 'Plant preset: paper_lab or ideal'),
-    'environment': ('', 'Plant environment: free, rubber or steel'),
-    'lockstep': ('false', 'Deterministic lockstep (the plant publishes /clock); implies sim time'),
-    'use_sim_time': ('false', 'Controller and relay follow /clock'),
-    'controller_params': ('', 'Params file of the controller (default: the installed one)'),
-    'plant_params': ('', 'Params file of the plant (default: the installed one)'),
-    'deadtime_relay_params': ('', 'Params file of the relay (default: the installed one)'),
-}
+
+def launch_arguments():
+    """
+    Return the launch arguments: name -> (default, description).
+
+    Empty defaults leave the params file's value. The preset and environment choices are the
+    keys of ``sim.plant.PRESETS`` and ``ENVIRONMENTS`` as they are when this is called.
+    """
+    return {
+        'deadtime': ('', 'Software deadtime of the relay, s (e.g. 0.3)'),
+        'preset': ('', f'Plant preset: {one_of(PRESETS)}'),
+        'environment': ('', f'Plant environment: {one_of(ENVIRONMENTS)}'),
+        'lockstep': ('false',
+                     'Deterministic lockstep (the plant publishes /clock); implies sim time'),
+        'use_sim_time': ('false', 'Controller and relay follow /clock'),
+        'controller_params': ('', 'Params file of the controller (default: the installed one)'),
+        'plant_params': ('', 'Params file of the plant (default: the installed one)'),
+        'deadtime_relay_params': ('', 'Params file of the relay (default: the installed one)'),
+    }
+
+
+# The launch file and bringup declare these (built once, at import).
+LAUNCH_ARGUMENTS = launch_arguments()
 
 
 def parse_bool(text):

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.text import markdown_table
 
 INF = math.inf
 
@@ -63,12 +64,13 @@ def dataclass_specs(instance, prefix=''):
         if kind is int and isinstance(f.default, float):
             kind = float
         md = f.metadata
-        lo, hi = md.get('min'), md.get('max')
+        numeric = kind in (int, float)     # a range means nothing for a bool or a string
+        lo, hi = (md.get('min'), md.get('max')) if numeric else (None, None)
         specs.append(ParamSpec(
             name=prefix + f.name, type=kind, default=kind(value) if kind is float else value,
             description=md['description'], unit=md.get('unit', ''),
             min=-INF if lo is None else lo, max=INF if hi is None else hi,
-            min_open=md.get('min_open', False), source=type(instance).__name__))
+            min_open=numeric and md.get('min_open', False), source=type(instance).__name__))
     return specs
 
 
@@ -167,9 +169,9 @@ RELAY_WIRING = [
            lo_open=True, read_only=True),
 ]
 
+# The plant's wiring rows; plant_specs() puts the ``preset`` selector (built from the preset
+# mapping when called) and ``environment`` first.
 PLANT_WIRING = [
-    wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
-           '(paper_lab, ideal)', read_only=True),
     wiring('sensor_rate', 100.0, 'Rate of the pressure and joint_states messages in real time',
            'Hz', 0.0, 10000.0, lo_open=True, read_only=True),
     wiring('lockstep', False, 'Lockstep: publish /clock and advance one period only when the '
@@ -201,22 +203,22 @@ def relay_specs():
     return list(RELAY_WIRING)
 
 
-PLANT_SELECTORS = ('preset', 'environment')
-
-
 def plant_specs(preset='paper_lab', environment='rubber'):
     """
     Return the plant node's rows: ``preset``, ``environment``, the preset's fields, wiring.
 
     ``preset`` and ``environment`` (the PlantParams field) select the defaults of every other
-    row, so they are read-only and declared first.
+    row, so they are read-only and declared first. The ``preset`` description lists the keys of
+    ``sim.plant.PRESETS`` as they are when this is called.
     """
-    from hydro_force_control.sim.plant import PlantParams
+    from hydro_force_control.sim.plant import PlantParams, PRESETS
     rows = dataclass_specs(PlantParams.preset(preset, environment=environment))
-    selectors = [PLANT_WIRING[0]] + [
+    selector = wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
+                      f"({', '.join(PRESETS)})", read_only=True)
+    selectors = [selector] + [
         s._replace(read_only=True, description=s.description + '; selects the preset defaults')
         for s in rows if s.name == 'environment']
-    return selectors + [s for s in rows if s.name != 'environment'] + PLANT_WIRING[1:]
+    return selectors + [s for s in rows if s.name != 'environment'] + PLANT_WIRING
 
 
 NODE_SPECS = {
@@ -250,14 +252,10 @@ _TYPE_NAMES = {float: 'double', int: 'integer', bool: 'bool', str: 'string'}
 
 def render_parameter_table(specs):
     """Return one markdown table of ``specs``."""
-    lines = ['| Parameter | Type | Default | Range | Unit | Description |',
-             '|---|---|---|---|---|---|']
-    for s in specs:
-        notes = ' (read-only)' if s.read_only else ''
-        unit = '' if s.unit in ('', '1') else s.unit
-        lines.append(f'| `{s.name}` | {_TYPE_NAMES[s.type]} | {_fmt(s.default)} | {_range(s)} '
-                     f'| {unit} | {s.description}{notes} |')
-    return '\n'.join(lines)
+    rows = [(f'`{s.name}`', _TYPE_NAMES[s.type], _fmt(s.default), _range(s),
+             '' if s.unit in ('', '1') else s.unit,
+             s.description + (' (read-only)' if s.read_only else '')) for s in specs]
+    return markdown_table(('Parameter', 'Type', 'Default', 'Range', 'Unit', 'Description'), rows)
 
 
 def render_parameter_tables():

@@ -55,24 +55,40 @@ Numerics
 """
 
 from collections import deque
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 import math
 from typing import NamedTuple
 
 from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.spec import check_field_ranges, is_finite_number, param
+from hydro_force_control.text import one_of
 import numpy as np
 
 P_ATM = 101325.0
 """Atmospheric pressure (Pa), used only by the entrained-air model (absolute pressure)."""
 
-ENVIRONMENTS = ('free', 'rubber', 'steel')
-PRESETS = ('paper_lab', 'ideal')
+# Plant presets: name -> the fields that differ from the PlantParams defaults. Adding a preset is
+# one entry here: PlantParams.preset, the plant node's `preset` parameter, the launch argument,
+# the experiments' --preset and every error message and description take the names from it.
+PRESETS = {
+    # The defaults, calibrated to E0-E5 (reasons in the PlantParams docstring).
+    'paper_lab': {},
+    # Stress case: flow gain 1, no entrained air, no Coulomb/Stribeck friction, no sensor noise,
+    # no load-check cracking pressure, and a hose modulus of 4.8 GPa so that
+    # 1/(1/1.6 + 1/4.8) = 1.2 GPa, the bulk modulus behind the design note's W_0 = 6.6e6 N/m
+    # (section 3). Spool lag and transport delay (the rig's own deadtime) are kept.
+    'ideal': {'flow_gain': 1.0, 'air_fraction': 0.0, 'coulomb_friction': 0.0,
+              'stribeck_friction': 0.0, 'pressure_noise_std': 0.0,
+              'load_check_cracking_pressure': 0.0, 'hose_bulk_modulus': 4.8e9},
+}
 
-# Environment stiffness / damping per kind [paper Sec. 5.1 and design note section 2].
-_ENVIRONMENT_DEFAULTS = {
-    'free': (5.0e5, 500.0),
-    'rubber': (5.0e5, 500.0),
-    'steel': (1.0e6, 500.0),
+# Environments: kind -> contact stiffness / damping [paper Sec. 5.1 and design note section 2].
+# 'free' has no contact at all (its values are unused); any other kind is a unilateral
+# spring-damper at contact_position. Adding one is one entry here, as for PRESETS.
+ENVIRONMENTS = {
+    'free': {'environment_stiffness': 5.0e5, 'environment_damping': 500.0},
+    'rubber': {'environment_stiffness': 5.0e5, 'environment_damping': 500.0},
+    'steel': {'environment_stiffness': 1.0e6, 'environment_damping': 500.0},
 }
 
 _MIN_VOLUME_FRACTION = 0.1  # V >= 0.1 V_0: guard against a chamber volume going to zero.
@@ -82,21 +98,14 @@ _NEWTON_TOL_V = 1.0e-7  # m/s
 _TIME_EPS = 1e-9  # s, switching instants closer than this are merged
 
 
-def _meta(description, unit, lo=None, hi=None):
-    return {'description': description, 'unit': unit, 'min': lo, 'max': hi}
-
-
-def _param(default, description, unit, lo=None, hi=None):
-    return field(default=default, metadata=_meta(description, unit, lo, hi))
-
-
 @dataclass(frozen=True)
 class PlantParams:
     """
     Parameters of the simulated plant, SI units (the defaults are the ``paper_lab`` preset).
 
     The circuit's Table 1 values come from ``actuator`` (one source of truth); every other field is
-    plant-only. Each field carries ``metadata`` (description, unit, min, max) for parameter tables.
+    plant-only, declared with ``spec.param`` like the controller's and the actuator's (the
+    metadata validates on construction and drives the node parameters and the README tables).
     Assumed values and their reasons:
 
     * ``mass`` 6 kg: rod plus weight [paper Sec. 5.1].
@@ -147,83 +156,83 @@ class PlantParams:
     """
 
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
-    mass: float = _param(6.0, 'moving mass M of eq. (10b)', 'kg', 1e-3, 1e4)
-    viscosity: float = _param(200.0, 'viscosity B of eq. (10b)', 'N s/m', 0.0, 1e6)
-    stroke: float = _param(0.20, 'cylinder stroke (p in [0, stroke])', 'm', 1e-3, 10.0)
-    contact_position: float = _param(0.10, 'rod position where the environment starts', 'm',
-                                     0.0, 10.0)
-    initial_position: float = _param(0.0998, 'rod position at t = 0 and after reset()', 'm',
-                                     0.0, 10.0)
-    head_dead_volume: float = _param(1e-4, 'head chamber volume at p = 0 (V_h0)', 'm^3',
-                                     1e-7, 1.0)
-    rod_dead_volume: float = _param(1e-4, 'rod chamber volume at p = stroke (V_r0)', 'm^3',
-                                    1e-7, 1.0)
-    pump_line_volume: float = _param(1e-4, 'volume of the pump line (V_s)', 'm^3', 1e-7, 1.0)
-    oil_bulk_modulus: float = _param(1.6e9, 'bulk modulus of air-free oil', 'Pa', 1e7, 1e11)
-    hose_bulk_modulus: float = _param(0.7e9, 'effective modulus of hose and wall compliance',
-                                      'Pa', 1e7, 1e12)
-    air_fraction: float = _param(0.005, 'entrained air volume fraction at atmospheric pressure',
-                                 '1', 0.0, 0.2)
-    transition_pressure: float = _param(1e4, 'orifice regularisation pressure p_cr', 'Pa',
-                                        1.0, 1e6)
-    relief_override: float = _param(1e5, 'pressure rise above set at which a relief passes Q',
-                                    'Pa', 1.0, 1e7)
-    load_check_cracking_pressure: float = _param(3e4, 'cracking pressure of the load check',
-                                                 'Pa', 0.0, 1e6)
-    makeup_conductance: float = _param(4e-6, 'linear conductance of each make-up check below '
-                                       'tank pressure', 'm^3/(s Pa)', 1e-12, 1.0)
-    spool_natural_frequency: float = _param(20.0, 'natural frequency of the spool lag', 'Hz',
-                                            0.1, 1e4)
-    spool_damping: float = _param(0.7, 'damping ratio of the spool lag', '1', 0.0, 10.0)
-    spool_dead_zone: float = _param(0.0, 'spool dead zone as a fraction of full opening', '1',
-                                    0.0, 0.5)
-    flow_gain: float = _param(0.3, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0)
-    flow_gain_knee: float = _param(1.0, 'opening at which the flow gain reaches 1', '1',
-                                   1e-3, 1.0)
-    transport_delay: float = _param(0.02, 'transport delay of the command inside the plant',
-                                    's', 0.0, 10.0)
-    coulomb_friction: float = _param(50.0, 'Coulomb friction force', 'N', 0.0, 1e5)
-    stribeck_friction: float = _param(50.0, 'friction peak at zero velocity (Stribeck)', 'N',
-                                      0.0, 1e5)
-    stribeck_velocity: float = _param(5e-3, 'Stribeck velocity', 'm/s', 1e-6, 10.0)
-    friction_smoothing_velocity: float = _param(2e-3, 'velocity scale of the smoothed sign',
-                                                'm/s', 1e-8, 1.0)
-    environment: str = _param('rubber', "environment kind: 'free', 'rubber' or 'steel'", '')
-    environment_stiffness: float = _param(5e5, 'contact stiffness K_r', 'N/m', 0.0, 1e10)
-    environment_damping: float = _param(500.0, 'contact damping B_r', 'N s/m', 0.0, 1e7)
-    end_stop_stiffness: float = _param(1e8, 'stiffness of the end stops', 'N/m', 1e3, 1e11)
-    end_stop_damping: float = _param(5e4, 'damping of the end stops', 'N s/m', 0.0, 1e8)
-    external_force: float = _param(0.0, 'external force g of eq. (10b), positive extends', 'N',
-                                   -1e6, 1e6)
-    pressure_noise_std: float = _param(2e3, 'std of the pressure sensor noise', 'Pa', 0.0, 1e6)
-    noise_seed: int = _param(0, 'seed of the sensor-noise generator', '', 0, 2 ** 63 - 1)
-    encoder_resolution: float = _param(5e-6, 'encoder resolution', 'm', 1e-9, 1e-2)
-    initial_head_pressure: float = _param(3e5, 'head pressure at t = 0 (rod pressure balances '
-                                          'it to zero force)', 'Pa', 0.0, 1e8)
-    internal_step: float = _param(1e-3, 'backward-Euler internal step', 's', 1e-6, 1e-2)
+    # Every range below is closed ([lo, hi]: lo_open=False); zero is a valid value of many.
+    mass: float = param(6.0, 'moving mass M of eq. (10b)', 'kg', 1e-3, 1e4, lo_open=False)
+    viscosity: float = param(200.0, 'viscosity B of eq. (10b)', 'N s/m', 0.0, 1e6,
+                             lo_open=False)
+    stroke: float = param(0.20, 'cylinder stroke (p in [0, stroke])', 'm', 1e-3, 10.0,
+                          lo_open=False)
+    contact_position: float = param(0.10, 'rod position where the environment starts', 'm',
+                                    0.0, 10.0, lo_open=False)
+    initial_position: float = param(0.0998, 'rod position at t = 0 and after reset()', 'm',
+                                    0.0, 10.0, lo_open=False)
+    head_dead_volume: float = param(1e-4, 'head chamber volume at p = 0 (V_h0)', 'm^3',
+                                    1e-7, 1.0, lo_open=False)
+    rod_dead_volume: float = param(1e-4, 'rod chamber volume at p = stroke (V_r0)', 'm^3',
+                                   1e-7, 1.0, lo_open=False)
+    pump_line_volume: float = param(1e-4, 'volume of the pump line (V_s)', 'm^3', 1e-7, 1.0,
+                                    lo_open=False)
+    oil_bulk_modulus: float = param(1.6e9, 'bulk modulus of air-free oil', 'Pa', 1e7, 1e11,
+                                    lo_open=False)
+    hose_bulk_modulus: float = param(0.7e9, 'effective modulus of hose and wall compliance',
+                                     'Pa', 1e7, 1e12, lo_open=False)
+    air_fraction: float = param(0.005, 'entrained air volume fraction at atmospheric pressure',
+                                '1', 0.0, 0.2, lo_open=False)
+    transition_pressure: float = param(1e4, 'orifice regularisation pressure p_cr', 'Pa',
+                                       1.0, 1e6, lo_open=False)
+    relief_override: float = param(1e5, 'pressure rise above set at which a relief passes Q',
+                                   'Pa', 1.0, 1e7, lo_open=False)
+    load_check_cracking_pressure: float = param(3e4, 'cracking pressure of the load check',
+                                                'Pa', 0.0, 1e6, lo_open=False)
+    makeup_conductance: float = param(4e-6, 'linear conductance of each make-up check below '
+                                      'tank pressure', 'm^3/(s Pa)', 1e-12, 1.0, lo_open=False)
+    spool_natural_frequency: float = param(20.0, 'natural frequency of the spool lag', 'Hz',
+                                           0.1, 1e4, lo_open=False)
+    spool_damping: float = param(0.7, 'damping ratio of the spool lag', '1', 0.0, 10.0,
+                                 lo_open=False)
+    spool_dead_zone: float = param(0.0, 'spool dead zone as a fraction of full opening', '1',
+                                   0.0, 0.5, lo_open=False)
+    flow_gain: float = param(0.3, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0,
+                             lo_open=False)
+    flow_gain_knee: float = param(1.0, 'opening at which the flow gain reaches 1', '1',
+                                  1e-3, 1.0, lo_open=False)
+    transport_delay: float = param(0.02, 'transport delay of the command inside the plant',
+                                   's', 0.0, 10.0, lo_open=False)
+    coulomb_friction: float = param(50.0, 'Coulomb friction force', 'N', 0.0, 1e5,
+                                    lo_open=False)
+    stribeck_friction: float = param(50.0, 'friction peak at zero velocity (Stribeck)', 'N',
+                                     0.0, 1e5, lo_open=False)
+    stribeck_velocity: float = param(5e-3, 'Stribeck velocity', 'm/s', 1e-6, 10.0,
+                                     lo_open=False)
+    friction_smoothing_velocity: float = param(2e-3, 'velocity scale of the smoothed sign',
+                                               'm/s', 1e-8, 1.0, lo_open=False)
+    environment: str = param('rubber', f'environment kind: {one_of(ENVIRONMENTS, quote=True)}',
+                             '', choices=ENVIRONMENTS)
+    environment_stiffness: float = param(5e5, 'contact stiffness K_r', 'N/m', 0.0, 1e10,
+                                         lo_open=False)
+    environment_damping: float = param(500.0, 'contact damping B_r', 'N s/m', 0.0, 1e7,
+                                       lo_open=False)
+    end_stop_stiffness: float = param(1e8, 'stiffness of the end stops', 'N/m', 1e3, 1e11,
+                                      lo_open=False)
+    end_stop_damping: float = param(5e4, 'damping of the end stops', 'N s/m', 0.0, 1e8,
+                                    lo_open=False)
+    external_force: float = param(0.0, 'external force g of eq. (10b), positive extends', 'N',
+                                  -1e6, 1e6, lo_open=False)
+    pressure_noise_std: float = param(2e3, 'std of the pressure sensor noise', 'Pa', 0.0, 1e6,
+                                      lo_open=False)
+    noise_seed: int = param(0, 'seed of the sensor-noise generator', '', 0, 2 ** 63 - 1,
+                            lo_open=False)
+    encoder_resolution: float = param(5e-6, 'encoder resolution', 'm', 1e-9, 1e-2,
+                                      lo_open=False)
+    initial_head_pressure: float = param(3e5, 'head pressure at t = 0 (rod pressure balances '
+                                         'it to zero force)', 'Pa', 0.0, 1e8, lo_open=False)
+    internal_step: float = param(1e-3, 'backward-Euler internal step', 's', 1e-6, 1e-2,
+                                 lo_open=False)
 
     def __post_init__(self):
         if not isinstance(self.actuator, ActuatorParams):
             raise ValueError(f'actuator must be an ActuatorParams, got {self.actuator!r}')
-        for f in fields(self):
-            if f.name in ('actuator', 'environment'):
-                continue
-            value = getattr(self, f.name)
-            if f.name == 'noise_seed':
-                if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                    raise ValueError(f'noise_seed must be a non-negative int, got {value!r}')
-                continue
-            if (not isinstance(value, (int, float)) or isinstance(value, bool)
-                    or not math.isfinite(value)):
-                raise ValueError(f'{f.name} must be a finite number, got {value!r}')
-            lo, hi = f.metadata['min'], f.metadata['max']
-            if lo is not None and value < lo:
-                raise ValueError(f'{f.name} must be >= {lo}, got {value!r}')
-            if hi is not None and value > hi:
-                raise ValueError(f'{f.name} must be <= {hi}, got {value!r}')
-        if self.environment not in ENVIRONMENTS:
-            raise ValueError(
-                f'environment must be one of {ENVIRONMENTS}, got {self.environment!r}')
+        check_field_ranges(self)
         if self.contact_position > self.stroke:
             raise ValueError(f'contact_position must be <= stroke ({self.stroke}), '
                              f'got {self.contact_position!r}')
@@ -243,40 +252,29 @@ class PlantParams:
 
     @staticmethod
     def preset_names():
-        """Return the preset names accepted by ``preset``."""
-        return PRESETS
+        """Return the preset names accepted by ``preset`` (the keys of ``PRESETS``)."""
+        return tuple(PRESETS)
 
     @staticmethod
     def environment_names():
         """Return the environment kinds accepted by ``preset`` and ``environment``."""
-        return ENVIRONMENTS
+        return tuple(ENVIRONMENTS)
 
     @classmethod
     def preset(cls, name, environment='rubber', **overrides):
         """
-        Return a preset: ``'paper_lab'`` (calibrated to E0-E5) or ``'ideal'`` (stress case).
+        Return the preset ``name`` (a key of ``PRESETS``) on ``environment``.
 
-        ``environment`` is ``'free'``, ``'rubber'`` or ``'steel'`` and sets the contact stiffness
-        and damping; ``overrides`` replace any other field.
-
-        ``'ideal'`` differs from ``'paper_lab'`` in: ``flow_gain`` 1, no entrained air, no
-        Coulomb/Stribeck friction, no sensor noise, no load-check cracking pressure, and a hose
-        modulus of 4.8 GPa so that ``1/(1/1.6 + 1/4.8) = 1.2 GPa``, the bulk modulus behind the
-        design note's ``W_0 = 6.6e6 N/m`` (section 3). Spool lag and transport delay (the rig's
-        own deadtime) are kept.
+        ``environment`` (a key of ``ENVIRONMENTS``) sets the contact stiffness and damping,
+        then the preset's own values apply, then ``overrides`` replace any field.
         """
-        if name not in PRESETS:
-            raise ValueError(f'name must be one of {PRESETS}, got {name!r}')
-        if environment not in ENVIRONMENTS:
-            raise ValueError(f'environment must be one of {ENVIRONMENTS}, got {environment!r}')
-        stiffness, damping = _ENVIRONMENT_DEFAULTS[environment]
-        values = {'environment': environment, 'environment_stiffness': stiffness,
-                  'environment_damping': damping}
-        if name == 'ideal':
-            values.update(flow_gain=1.0, air_fraction=0.0, coulomb_friction=0.0,
-                          stribeck_friction=0.0, pressure_noise_std=0.0,
-                          load_check_cracking_pressure=0.0, hose_bulk_modulus=4.8e9)
-        values.update(overrides)
+        if not isinstance(name, str) or name not in PRESETS:
+            raise ValueError(f'name must be one of {tuple(PRESETS)}, got {name!r}')
+        if not isinstance(environment, str) or environment not in ENVIRONMENTS:
+            raise ValueError(
+                f'environment must be one of {tuple(ENVIRONMENTS)}, got {environment!r}')
+        values = {'environment': environment, **ENVIRONMENTS[environment], **PRESETS[name],
+                  **overrides}
         return cls(**values)
 
     def replace(self, **changes):
@@ -405,11 +403,9 @@ class HydraulicPlant:
         The interval (split at the instants where earlier commands arrive through the transport
         delay) is integrated by ``ceil(length / internal_step)`` equal backward-Euler steps.
         """
-        if isinstance(u, bool) or not isinstance(u, (int, float, np.floating, np.integer)) \
-                or not math.isfinite(u):
+        if not is_finite_number(u):
             raise ValueError(f'u must be a finite number, got {u!r}')
-        if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating)) \
-                or not math.isfinite(duration) or duration < 0.0:
+        if not is_finite_number(duration) or duration < 0.0:
             raise ValueError(f'duration must be a finite number >= 0, got {duration!r}')
         u = min(1.0, max(-1.0, float(u)))
         duration = float(duration)
@@ -466,13 +462,6 @@ class HydraulicPlant:
     def state(self):
         """Return the continuous state as a tuple ordered as ``STATE_NAMES``."""
         return (self._ps, self._ph, self._pr, self._p, self._v, self._x, self._xd)
-
-    def set_state(self, state):
-        """Set the continuous state (a sequence ordered as ``STATE_NAMES``); time is kept."""
-        vals = [float(s) for s in state]
-        if len(vals) != 7 or not all(math.isfinite(s) for s in vals):
-            raise ValueError(f'state must be 7 finite numbers, got {state!r}')
-        self._ps, self._ph, self._pr, self._p, self._v, self._x, self._xd = vals
 
     def derivatives(self, state, u):
         """

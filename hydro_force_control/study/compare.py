@@ -1,8 +1,8 @@
 """
 Comparison of the paper's controller with the baselines on E3-E5 and on estimate errors.
 
-``python -m hydro_force_control.study.experiments compare --out DIR [--quick]`` runs every controller
-of ``config/compare.yaml`` on:
+``python -m hydro_force_control.study.experiments compare --out DIR [--quick]`` runs every
+controller of ``config/compare.yaml`` on:
 
 - E3: rubber at ``T_d = 0.3`` and ``0.6`` s, steel at 0.6 s, ``T^_d = T_d``, the paper's
   ``K^_r = 5e5`` on both environments;
@@ -29,11 +29,13 @@ import time
 from typing import Optional
 
 from hydro_force_control.algorithms import make_controller
-from hydro_force_control.study.experiments import Experiment, run_experiment
 from hydro_force_control.hydraulics import QuasiStaticModel
-from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.resources import config_dir
+from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.simulation import load_yaml, Scenario
+from hydro_force_control.study.experiments import Experiment, run_experiment
+from hydro_force_control.study.plotting import pyplot
+from hydro_force_control.text import markdown_table
 import numpy as np
 
 CONFIG_PATH = config_dir() / 'compare.yaml'
@@ -312,7 +314,7 @@ STEP_COLUMNS = (
 def case_table(runs):
     """Return a markdown table of the step metrics, one row per controller."""
     head = ['controller'] + [title for _, title, _, _ in STEP_COLUMNS]
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    rows = []
     for case, r in runs:
         cells = [case.controller]
         for key, _, fmt, nan in STEP_COLUMNS:
@@ -320,8 +322,8 @@ def case_table(runs):
             if key == 'max_abs_velocity' and value is not None:
                 value = 1e3 * value
             cells.append(_num(value, fmt, nan))
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
+        rows.append(cells)
+    return markdown_table(head, rows)
 
 
 def sweep_table(results, group, env):
@@ -331,22 +333,22 @@ def sweep_table(results, group, env):
     controllers = list(dict.fromkeys(c.controller for c, _ in runs))
     name = 'T^_d/T_d' if group == 'deadtime_sweep' else 'K^_r/K_r'
     head = [f'controller \\ {name}'] + [f'{x:g}' for x in ratios]
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    rows = []
     for ctrl in controllers:
         cells = [ctrl]
         for x in ratios:
             m = next(r.metrics for c, r in runs if c.controller == ctrl and c.ratio == x)
             cells.append(f"{_num(m['steady_rms_max'])} / {_num(m['oscillation_max'])} / "
                          f"{m['plateaus_settled'] or '-'} / {m['contact_losses']}")
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
+        rows.append(cells)
+    return markdown_table(head, rows)
 
 
 def chirp_table(runs):
     """Return a markdown table of the chirp: tracking error, gains and phase per controller."""
     head = ['controller', 'tracking RMS (N)', 'gain 0.125 Hz', 'gain 0.25 Hz', 'gain 0.4 Hz',
             'phase 0.4 Hz (deg)', 'contact losses', 'max abs v (mm/s)']
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    rows = []
     for case, r in runs:
         m = r.metrics
         cells = [case.controller, _num(m['tracking_rms'])]
@@ -359,14 +361,13 @@ def chirp_table(runs):
                 cells.append('-')
         cells.append(f"{cycles[-1]['phase_deg']:.0f}" if cycles else '-')
         cells += [str(m['contact_losses']), _num(1e3 * m['max_abs_velocity'])]
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
+        rows.append(cells)
+    return markdown_table(head, rows)
 
 
 def tuning_table(config):
     """Return a markdown table of what each tuning rule gives at T^_d = 0.3 and 0.6 s (rubber)."""
-    lines = ['| controller | T^_d = 0.3 s, K^_r = 5e5 | T^_d = 0.6 s, K^_r = 5e5 |',
-             '|---|---|---|']
+    rows = []
     for c in config['controllers']:
         cells = [c['label']]
         for td in (0.3, 0.6):
@@ -379,8 +380,9 @@ def tuning_table(config):
                 tuning = {'proxy_viscosity': p.proxy_viscosity,
                           'window_samples': p.window_length if p.stabilizer_enabled else 0}
             cells.append(', '.join(f'{k} = {v:.3g}' for k, v in tuning.items()))
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
+        rows.append(cells)
+    return markdown_table(('controller', 'T^_d = 0.3 s, K^_r = 5e5', 'T^_d = 0.6 s, K^_r = 5e5'),
+                          rows)
 
 
 def _git_revision():
@@ -466,16 +468,9 @@ def update_doc(path, results):
 
 
 # ---------------------------------------------------------------- plots
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def plot_e3(results, path):
     """Force and position of every controller in each E3 case (one column per case)."""
-    plt = _pyplot()
+    plt = pyplot()
     ids = [c for c in _case_ids(results) if c[0] == 'E3']
     fig, axes = plt.subplots(2, len(ids), figsize=(5.0 * len(ids) + 1, 6.0), squeeze=False,
                              sharex='col')
@@ -510,7 +505,7 @@ def _fraction(text):
 
 def plot_sweep(results, group, path):
     """Metrics against the swept ratio, one line per controller, one column per environment."""
-    plt = _pyplot()
+    plt = pyplot()
     runs = [(c, r) for c, r in results.values() if c.group == group]
     envs = list(dict.fromkeys(c.case for c, _ in runs))
     controllers = list(dict.fromkeys(c.controller for c, _ in runs))
@@ -544,7 +539,7 @@ def plot_sweep(results, group, path):
 
 def plot_chirp(results, path):
     """Chirp: the last cycles of the force, and gain and phase per cycle for every controller."""
-    plt = _pyplot()
+    plt = pyplot()
     runs = [(c, r) for c, r in results.values() if c.group == 'E5b']
     fig, axes = plt.subplots(3, 1, figsize=(9.0, 9.0), squeeze=False)
     ax_f, ax_g, ax_p = axes[0, 0], axes[1, 0], axes[2, 0]

@@ -18,10 +18,12 @@ import sys
 import time
 from typing import Tuple
 
-from hydro_force_control.study.metrics import evaluate
-from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.resources import scenario_dir
+from hydro_force_control.sim.plant import PlantParams, PRESETS
 from hydro_force_control.sim.simulation import load_yaml, Scenario, simulate
+from hydro_force_control.study.metrics import evaluate
+from hydro_force_control.study.plotting import pyplot
+from hydro_force_control.text import markdown_table, one_of
 
 EXPERIMENT_IDS = ('E0', 'E1', 'E2', 'E3', 'E4', 'E5')
 
@@ -146,16 +148,15 @@ def _fmt(key, fmt, value):
 def metrics_table(experiment, results):
     """Return a markdown table of the summary metrics of an experiment's runs."""
     if experiment.id == 'E0' or all(r.scenario.command is not None for r in results):
-        lines = ['| run | motion onset delay (ms) | max abs v (mm/s) |', '|---|---|---|']
-        for r in results:
-            delays = ', '.join(f'{1e3 * d:.0f}' for d in r.metrics['onset_delays'])
-            lines.append(f"| {r.label} | {delays} | {1e3 * r.metrics['max_abs_velocity']:.0f} |")
-        return '\n'.join(lines)
+        return markdown_table(
+            ('run', 'motion onset delay (ms)', 'max abs v (mm/s)'),
+            [(r.label, ', '.join(f'{1e3 * d:.0f}' for d in r.metrics['onset_delays']),
+              f"{1e3 * r.metrics['max_abs_velocity']:.0f}") for r in results])
     chirp = any('chirp_gain_min' in r.metrics for r in results)
     head = ['run'] + [title for _, title, _ in COLUMNS]
     if chirp:
         head += ['gain 0.125 Hz', 'gain 0.25 Hz', 'gain 0.4 Hz', 'phase 0.4 Hz (deg)']
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    rows = []
     for r in results:
         cells = [r.label] + [_fmt(k, fmt, r.metrics.get(k)) for k, _, fmt in COLUMNS]
         if chirp:
@@ -164,8 +165,8 @@ def metrics_table(experiment, results):
                 c = min(cycles, key=lambda c: abs(c['frequency'] - freq))
                 cells.append(f"{c['gain']:.2f}")
             cells.append(f"{cycles[-1]['phase_deg']:.0f}")
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
+        rows.append(cells)
+    return markdown_table(head, rows)
 
 
 def write_report(out_dir, experiments_results, wall_time):
@@ -193,9 +194,7 @@ def write_report(out_dir, experiments_results, wall_time):
 # ---------------------------------------------------------------- plots
 def plot_experiment(experiment, results, path):
     """Draw the experiment in the style of the paper's figures and save it as a PNG."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     if all(r.scenario.command is not None for r in results):
         fig, axes = plt.subplots(2, len(results), figsize=(4.5 * len(results), 5.0),
@@ -298,7 +297,8 @@ def main(argv=None):
     parser.add_argument('--csv', action='store_true', help='also write one CSV trace per run')
     parser.add_argument('--preset', default=None,
                         help='run every experiment on this plant preset instead of the one in '
-                             'the files (e.g. ideal); the environment of each run is kept')
+                             f'the files ({one_of(PRESETS)}); the environment of each run is '
+                             'kept')
     args = parser.parse_args(argv)
     ids = list(EXPERIMENT_IDS) if 'all' in args.ids else args.ids
     try:

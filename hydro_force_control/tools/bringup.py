@@ -33,24 +33,13 @@ import time
 
 from hydro_force_control.bag.bagio import BagError
 from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
-                                           ros_arguments)
-from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
+                                               ros_arguments)
+from hydro_force_control.ros.parameters import dataclass_specs, STATE_FIELDS, TRUTH_FIELDS
 import yaml
 
 
 class BringupError(Exception):
     """The graph could not be started or did not run as asked."""
-
-
-def _dataclass_values(obj, prefix=''):
-    out = {}
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if hasattr(value, '__dataclass_fields__'):
-            out.update(_dataclass_values(value, prefix + f.name + '.'))
-        elif isinstance(value, (bool, int, float, str)):
-            out[prefix + f.name] = value
-    return out
 
 
 def _target_spec(profile):
@@ -68,15 +57,16 @@ def scenario_params_files(scenario, directory, lockstep):
     dataclasses (the same values ``simulate()`` uses).
     """
     directory = Path(directory)
-    controller = _dataclass_values(scenario.controller)
-    controller.update(_dataclass_values(scenario.actuator, 'actuator.'))
+    # The nodes' own rows, typed as they declare them (a float field is written as a float).
+    controller = {s.name: s.default for s in dataclass_specs(scenario.controller)
+                  + dataclass_specs(scenario.actuator, 'actuator.')}
     if lockstep:
         target_file = directory / 'target_scenario.yaml'
         target_file.write_text(yaml.safe_dump({'scenario': {
             'target': _target_spec(scenario.target), 'start_time': scenario.start_time,
             'duration': scenario.duration}}))
         controller['target_scenario'] = str(target_file)
-    plant = _dataclass_values(scenario.plant)
+    plant = {s.name: s.default for s in dataclass_specs(scenario.plant)}
     plant.update(lockstep_period=scenario.controller.period,
                  lockstep_duration=float(scenario.duration), lockstep_autostart=not lockstep)
     relay = {'deadtime': float(scenario.deadtime), 'period': scenario.controller.period}

@@ -16,6 +16,7 @@ import math
 import sys
 
 from hydro_force_control import analysis
+from hydro_force_control.study.plotting import pyplot
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,10 +71,8 @@ def _table(plant, b_xs, deadtime, period):
 
 
 def _plot(path, plant, b_xs, deadtime, period, recommended):
-    import matplotlib
-    matplotlib.use('Agg')  # headless: no display on robots or CI
-    import matplotlib.pyplot as plt
     import numpy as np
+    plt = pyplot()
 
     omega = np.geomspace(1e-1, 1e4, 4000)
     # The Nyquist curve stops at the sampled controller's Nyquist frequency pi / T: beyond it

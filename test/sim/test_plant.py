@@ -11,7 +11,11 @@ import math
 import time
 
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
+from hydro_force_control.ros.nodegraph import LAUNCH_ARGUMENTS, launch_arguments
+from hydro_force_control.ros.parameters import plant_specs
+from hydro_force_control.sim import plant as plant_module
 from hydro_force_control.sim.plant import HydraulicPlant, Measurement, PlantParams, Truth
+from hydro_force_control.study.experiments import main as experiments_main
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -67,10 +71,14 @@ def test_preset_rejects_unknown_names():
 
 
 def test_fields_carry_metadata_for_parameter_tables():
+    # The same spec.param declaration as the actuator's and the controller's fields.
+    declared = {'description', 'unit', 'min', 'max', 'min_open'}
+    assert all(set(f.metadata) == declared for f in dataclasses.fields(ActuatorParams))
     for f in dataclasses.fields(PlantParams):
         if f.name == 'actuator':
             continue
-        assert set(f.metadata) == {'description', 'unit', 'min', 'max'}, f.name
+        extra = {'choices'} if f.name == 'environment' else set()
+        assert set(f.metadata) == declared | extra, f.name
         assert f.metadata['description'], f.name
 
 
@@ -93,6 +101,57 @@ def test_presets_follow_the_design_note():
     assert 0.0 < rubber.contact_position - rubber.initial_position < 0.01
     assert rubber.actuator == TABLE1
     assert PlantParams.preset('ideal', mass=7.0).mass == 7.0
+
+
+def test_a_preset_added_to_the_mapping_is_accepted_and_listed_everywhere(monkeypatch, capsys):
+    monkeypatch.setitem(plant_module.PRESETS, 'test_rig', {'mass': 7.5, 'flow_gain': 0.4})
+    rig = PlantParams.preset('test_rig', environment='steel')
+    assert rig.mass == 7.5 and rig.flow_gain == 0.4 and rig.environment_stiffness == 1e6
+    assert PlantParams.preset_names() == ('paper_lab', 'ideal', 'test_rig')
+    with pytest.raises(ValueError, match=r"^name must be one of \('paper_lab', 'ideal', "
+                                         r"'test_rig'\), got 'garage'"):
+        PlantParams.preset('garage')
+    rows = {s.name: s for s in plant_specs('test_rig', 'steel')}
+    assert rows['preset'].description.endswith('(paper_lab, ideal, test_rig)')
+    assert rows['mass'].default == 7.5
+    assert launch_arguments()['preset'][1] == 'Plant preset: paper_lab, ideal or test_rig'
+    with pytest.raises(SystemExit):
+        experiments_main(['--help'])
+    assert 'paper_lab, ideal or test_rig' in ' '.join(capsys.readouterr().out.split())
+
+
+def test_an_environment_added_to_the_mapping_is_accepted_and_listed(monkeypatch):
+    monkeypatch.setitem(plant_module.ENVIRONMENTS, 'wall',
+                        {'environment_stiffness': 2e7, 'environment_damping': 800.0})
+    wall = PlantParams.preset('paper_lab', environment='wall')
+    assert wall.environment_stiffness == 2e7 and wall.environment_damping == 800.0
+    assert PlantParams(environment='wall').environment == 'wall'
+    assert PlantParams.environment_names() == ('free', 'rubber', 'steel', 'wall')
+    with pytest.raises(ValueError, match=r"^environment must be one of \('free', 'rubber', "
+                                         r"'steel', 'wall'\), got 'wood'"):
+        PlantParams(environment='wood')
+    assert launch_arguments()['environment'][1] == 'Plant environment: free, rubber, steel or wall'
+    # The plant's contact model takes the new kind as a contact (only 'free' has none).
+    plant = HydraulicPlant(wall.replace(initial_position=wall.contact_position + 1e-4,
+                                        pressure_noise_std=0.0))
+    assert plant.truth().contact_force == pytest.approx(2e7 * 1e-4)
+
+
+def test_the_shipped_descriptions_are_built_from_the_mappings():
+    assert LAUNCH_ARGUMENTS == launch_arguments()
+    rows = {s.name: s for s in plant_specs()}
+    assert rows['preset'].description == ('PlantParams preset supplying the defaults '
+                                          '(paper_lab, ideal)')
+    assert rows['environment'].description.startswith(
+        "environment kind: 'free', 'rubber' or 'steel'")
+
+
+def test_preset_names_of_the_wrong_type_fail_with_a_value_error():
+    for bad in (['ideal'], None, 3):
+        with pytest.raises(ValueError, match='^name must'):
+            PlantParams.preset(bad)
+        with pytest.raises(ValueError, match='^environment must'):
+            PlantParams.preset('ideal', environment=bad)
 
 
 # --------------------------------------------------------------------------- API basics

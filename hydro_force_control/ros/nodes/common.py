@@ -12,6 +12,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hydro_force_control.ros.parameters import QOS
+from hydro_force_control.spec import is_finite_number
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -45,7 +46,7 @@ def qos(kind):
 
 
 def descriptor(spec):
-    """Return the ParameterDescriptor of a :class:`~hydro_force_control.ros.parameters.ParamSpec`."""
+    """Return the ParameterDescriptor of a ``ros.parameters.ParamSpec`` row."""
     unit = '' if spec.unit in ('', '1') else f' [{spec.unit}]'
     d = ParameterDescriptor(description=spec.description + unit, type=_PARAM_TYPES[spec.type],
                             read_only=spec.read_only)
@@ -213,11 +214,6 @@ def seconds(time):
     return time.nanoseconds * 1e-9
 
 
-def stamp_seconds(stamp):
-    """Return a builtin_interfaces/Time as float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def stamp_nanoseconds(stamp):
     """Return a builtin_interfaces/Time as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -241,8 +237,8 @@ def _text(value):
 
 
 def finite(*values):
-    """Return True when every value is a finite number."""
-    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+    """Return True when every value is a finite number (``spec.is_finite_number``)."""
+    return is_finite_number(*values)
 
 
 def run(node_class, args=None, name=None):

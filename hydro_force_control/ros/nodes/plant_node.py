@@ -20,12 +20,12 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
-                                              drop_event_handlers, finite, OK, ParameterGlue,
-                                              qos, QosWatch, run, seconds, WARN)
-from hydro_force_control.ros.parameters import (dataclass_from_values, plant_specs, PLANT_WIRING,
-                                            TRUTH_FIELDS)
-from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
+                                                  drop_event_handlers, finite, OK, ParameterGlue,
+                                                  qos, QosWatch, run, seconds, WARN)
+from hydro_force_control.ros.parameters import (dataclass_from_values, plant_specs,
+                                                PLANT_WIRING, TRUTH_FIELDS)
 from hydro_force_control.sensing import gauge_to_absolute
+from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
@@ -33,7 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 DIAGNOSTIC_NAME = 'hydro_force_control: plant'
-_WIRING = tuple(s.name for s in PLANT_WIRING if s.name != 'preset')
+_WIRING = tuple(s.name for s in PLANT_WIRING)   # the preset selector is not a wiring row
 JOINT_NAME = 'cylinder'
 # Longest interval integrated in one real-time tick: after a stall the plant does not jump.
 MAX_REAL_TIME_STEP = 0.1
