@@ -13,12 +13,13 @@ def markdown_table(header, rows, align=None):
     r"""
     Return a GitHub markdown table: ``| a | b |``, then the rule line, then one line per row.
 
-    ``header`` and every row are sequences of cells (converted with ``str``, not escaped: a
-    ``|`` inside a cell must be written ``\\|`` by the caller); ``align`` is None (the renderer's
-    default alignment, ``---``) or one entry per column of ``None``, ``'left'``, ``'right'`` or
-    ``'center'``. Raises ``ValueError`` when a row or ``align`` has the wrong length.
+    ``header`` and every row are sequences of cells, converted with ``str``; a ``|`` inside a
+    cell is escaped (``\|``, shown as ``|``) so that it cannot split the cell, as in a
+    ``|bias|`` column title. ``align`` is None (the renderer's default alignment, ``---``) or one
+    entry per column of ``None``, ``'left'``, ``'right'`` or ``'center'``. Raises
+    ``ValueError`` when a row or ``align`` has the wrong length.
     """
-    header = [str(c) for c in header]
+    header = _cells(header)
     align = [None] * len(header) if align is None else list(align)
     if len(align) != len(header):
         raise ValueError(f'align has {len(align)} entries for {len(header)} columns')
@@ -27,11 +28,15 @@ def markdown_table(header, rows, align=None):
         raise ValueError(f'align entries must be None, left, right or center, got {unknown[0]!r}')
     lines = ['| ' + ' | '.join(header) + ' |', '|' + ''.join(_RULES[a] + '|' for a in align)]
     for row in rows:
-        cells = [str(c) for c in row]
+        cells = _cells(row)
         if len(cells) != len(header):
             raise ValueError(f'row {cells!r} has {len(cells)} cells for {len(header)} columns')
         lines.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
+
+
+def _cells(row):
+    return [str(c).replace('|', '\\|') for c in row]
 
 
 def one_of(names, quote=False):

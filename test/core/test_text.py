@@ -15,6 +15,12 @@ def test_markdown_table_layout():
     assert markdown_table(['a'], []) == '| a |\n|---|'
 
 
+def test_a_bar_inside_a_cell_is_escaped_so_the_row_keeps_its_columns():
+    table = markdown_table(['controller', '|bias| max (N)'], [['pi', 'a|b']])
+    assert table.splitlines()[0] == r'| controller | \|bias\| max (N) |'
+    assert table.splitlines()[2] == r'| pi | a\|b |'
+
+
 def test_markdown_table_alignment_and_bad_shapes():
     assert markdown_table(('l', 'r', 'c', 'd'), [], align=('left', 'right', 'center', None)) \
         .splitlines()[1] == '|:---|---:|:---:|---|'
