@@ -1,6 +1,7 @@
 """The standard plots of a recorded (and optionally replayed) run (matplotlib, Agg)."""
 
 
+from hydro_force_control.plotting import pyplot
 import numpy as np
 
 
@@ -10,9 +11,7 @@ def plot_trace(trace, path, title='', replayed=None):
 
     ``replayed`` (a :class:`ReplayResult`) adds the recomputed command and proxy velocity.
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     t = trace.t
     fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     ax[0].plot(t, trace.f_d, 'k--', lw=1, label='target f_d')

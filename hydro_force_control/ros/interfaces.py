@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.controller import BRANCH_CODES
-from hydro_force_control.spec import markdown_table
+from hydro_force_control.text import markdown_table
 
 # Quality of service per topic class. The plant *publishes* sensors reliably: a reliable
 # writer also reaches best-effort readers, and lockstep needs no sample lost. The controller

@@ -33,7 +33,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 DIAGNOSTIC_NAME = 'hydro_force_control: plant'
-_WIRING = tuple(s.name for s in PLANT_WIRING if s.name != 'preset')
+_WIRING = tuple(s.name for s in PLANT_WIRING)   # the preset selector is not a wiring row
 JOINT_NAME = 'cylinder'
 # Longest interval integrated in one real-time tick: after a stall the plant does not jump.
 MAX_REAL_TIME_STEP = 0.1
