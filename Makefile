@@ -35,7 +35,7 @@ bench: venv
 	@$(ROS_ENV) $(PY) -m bench
 
 experiments: venv
-	@$(ROS_ENV) $(PY) -m hydro_force_control.study.experiments all --out out/experiments
+	@$(ROS_ENV) $(PY) -m hydro_force_control.tools.experiments all --out out/experiments
 
 # The closed loop over DDS: three node processes, stabilizer on, 0.3 s software deadtime,
 # the E3 step profile in real time; prints the run's metrics as JSON.

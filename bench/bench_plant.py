@@ -9,7 +9,8 @@ import time
 
 from hydro_force_control.sim.plant import HydraulicPlant
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.study.experiments import experiment_path, load_experiment, main as run_all
+from hydro_force_control.study.experiments import experiment_path, load_experiment
+from hydro_force_control.tools.experiments import main as run_all
 
 
 def main():

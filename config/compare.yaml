@@ -1,4 +1,4 @@
-# Controller comparison (python -m hydro_force_control.study.experiments compare --out DIR).
+# Controller comparison (python -m hydro_force_control.tools.experiments compare --out DIR).
 # Every controller runs on every case; the paper_lab plant preset is used unchanged for all.
 # Deadtime convention of the paper (ERRATA reading notes): `deadtime` is the software deadtime
 # inserted on top of the rig's own ~0.03 s, and T^_d (estimated_deadtime) is set from it.

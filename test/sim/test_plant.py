@@ -15,7 +15,7 @@ from hydro_force_control.ros.nodegraph import LAUNCH_ARGUMENTS, launch_arguments
 from hydro_force_control.ros.parameters import plant_specs
 from hydro_force_control.sim import plant as plant_module
 from hydro_force_control.sim.plant import HydraulicPlant, Measurement, PlantParams, Truth
-from hydro_force_control.study.experiments import main as experiments_main
+from hydro_force_control.tools.experiments import main as experiments_main
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -72,7 +72,7 @@ def test_preset_rejects_unknown_names():
 
 def test_fields_carry_metadata_for_parameter_tables():
     # The same spec.param declaration as the actuator's and the controller's fields.
-    declared = {'description', 'unit', 'min', 'max', 'min_open'}
+    declared = {'description', 'unit', 'min', 'max', 'min_open', 'read_only'}
     assert all(set(f.metadata) == declared for f in dataclasses.fields(ActuatorParams))
     for f in dataclasses.fields(PlantParams):
         if f.name == 'actuator':

@@ -4,7 +4,7 @@ import math
 
 from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.study import compare
-from hydro_force_control.study.experiments import main as experiments_main
+from hydro_force_control.tools.experiments import main as experiments_main
 import pytest
 
 ALL_CONTROLLERS = ('paper (36)', 'paper (13)', 'proxy large B_x', 'smith', 'admittance', 'pi')

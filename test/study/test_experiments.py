@@ -10,8 +10,9 @@ from dataclasses import replace
 import math
 
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.study.experiments import (experiment_path, load_experiment, main,
+from hydro_force_control.study.experiments import (experiment_path, load_experiment,
                                                    run_experiment, with_plant_preset)
+from hydro_force_control.tools.experiments import main
 import numpy as np
 import pytest
 

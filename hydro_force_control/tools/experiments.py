@@ -1,0 +1,79 @@
+"""
+``experiments``: run the paper's experiments E0-E5 in simulation, or ``experiments compare``.
+
+``python -m hydro_force_control.tools.experiments all --out DIR`` (console script
+``experiments``) writes one plot per experiment, the metrics tables and ``report.md``;
+``experiments compare ...`` runs the controller comparison (``study.compare``).
+"""
+
+import argparse
+import os
+from pathlib import Path
+import sys
+import time
+
+from hydro_force_control.sim.plant import PRESETS
+from hydro_force_control.study import compare
+from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
+                                                   load_experiment, metrics_table, plot_experiment,
+                                                   run_experiment, with_plant_preset, write_report)
+from hydro_force_control.text import one_of
+
+
+def main(argv=None):
+    """Run the selected experiments; return 0, or 2 with a one-line error on bad input."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['compare']:
+        return compare.main(argv[1:])
+    parser = argparse.ArgumentParser(
+        prog='experiments', description='Run the paper experiments E0-E5 in simulation.')
+    parser.add_argument('ids', nargs='*', default=['all'],
+                        help='experiment ids (E0 .. E5) or "all" (default)')
+    parser.add_argument('--out', default='out/experiments', help='output directory')
+    parser.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1),
+                        help='worker processes (default: up to 2)')
+    parser.add_argument('--csv', action='store_true', help='also write one CSV trace per run')
+    parser.add_argument('--preset', default=None,
+                        help='run every experiment on this plant preset instead of the one in '
+                             f'the files ({one_of(PRESETS)}); the environment of each run is '
+                             'kept')
+    args = parser.parse_args(argv)
+    ids = list(EXPERIMENT_IDS) if 'all' in args.ids else args.ids
+    try:
+        unknown = [i for i in ids if i not in EXPERIMENT_IDS]
+        if unknown:
+            raise ValueError(f'unknown experiment {unknown[0]!r}; choose from '
+                             f"{', '.join(EXPERIMENT_IDS)} or all")
+        if args.jobs < 1:
+            raise ValueError(f'--jobs must be >= 1, got {args.jobs}')
+        experiments = [load_experiment(experiment_path(i)) for i in ids]
+        if args.preset is not None:
+            experiments = [with_plant_preset(e, args.preset) for e in experiments]
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+    except (ValueError, OSError) as exc:
+        print(f'experiments: error: {exc}', file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    done = []
+    for experiment in experiments:
+        def progress(i, n, result, exp=experiment):
+            print(f'[{exp.id} {i}/{n}] {result.label}: {result.scenario.duration:.0f} s '
+                  f'simulated in {result.wall_time:.1f} s', file=sys.stderr, flush=True)
+        results = run_experiment(experiment, jobs=args.jobs, progress=progress)
+        plot_experiment(experiment, results, out / f'{experiment.id}.png')
+        if args.csv:
+            for r in results:
+                safe = ''.join(ch if ch.isalnum() else '_' for ch in r.label)
+                r.trace.to_csv(out / f'{experiment.id}_{safe}.csv')
+        print(f'\n## {experiment.id}: {experiment.title}\n')
+        print(metrics_table(experiment, results))
+        done.append((experiment, results))
+    wall = time.perf_counter() - t0
+    write_report(out, done, wall)
+    print(f'\nwrote {out / "report.md"} and {len(done)} plots in {wall:.1f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
