@@ -253,6 +253,13 @@ class ControlLoop:
         s = self.settings
         why = self._implausible('joint_states', position, now, s.position_min, s.position_max,
                                 s.max_position_change, 'm')
+        if not why and given and abs(velocities[i]) > s.max_position_change / self.period:
+            # A reported velocity must be one the position could have had per sample.
+            self.counts['implausible_samples'] += 1
+            self.rejected['joint_states'] = (
+                f'velocity {velocities[i]:.6g} m/s beyond max_position_change / period '
+                f'({s.max_position_change / self.period:.6g} m/s)')
+            why = f'rejected implausible joint_states: {self.rejected["joint_states"]}'
         if why:
             return why
         if s.lockstep:

@@ -240,10 +240,28 @@ class QuasiStaticModel:
 
         Exact closed form of design note 8.2: at fixed ``v`` the force is piecewise linear in
         ``y = 1/u^2``, so the segment where it passes ``f`` is interpolated exactly.
-        ``v`` in m/s, ``f`` in N. ``at_wall`` overrides the model's wall choice.
+        ``v`` in m/s, ``f`` in N. ``at_wall`` overrides the model's wall choice. Every finite
+        input gives a command in [-1, 1]; a non-finite one raises ``ValueError``.
         """
         if v == 0.0:
             return 0.0
+        if not (math.isfinite(v) and math.isfinite(f)):
+            raise ValueError(f'theta_s needs finite v and f, got v={v!r}, f={f!r}')
+        try:
+            return self._theta_s(v, f, at_wall)
+        except ZeroDivisionError:
+            # |v| so small that the orifice terms underflow to 0: the opening that passes it
+            # is 0 in the limit (theta_s(0, f) = 0).
+            return 0.0
+        except OverflowError:
+            # |v| so large that its square overflows: no opening short of the full one can
+            # pass it, so the limit of Theta_s is the fully open valve (or the wall choice).
+            u = 1.0 if v > 0.0 else -1.0
+            at_far_wall = f <= -self.F_rM if v > 0.0 else f >= self.F_hM
+            mode = self.at_wall if at_wall is None else at_wall
+            return 0.0 if at_far_wall and mode != 'continuous' else u
+
+    def _theta_s(self, v, f, at_wall):
         p = self.params
         if v > 0.0:
             if f <= -self.F_rM:
