@@ -62,6 +62,10 @@ def scenario_params_files(scenario, directory, lockstep):
     # The nodes' own rows, typed as they declare them (a float field is written as a float).
     controller = {s.name: s.default for s in dataclass_specs(scenario.controller)
                   + dataclass_specs(scenario.actuator, 'actuator.')}
+    # The scenario's algorithm and its options (``<algorithm>.<option>``, doubles).
+    controller['algorithm'] = scenario.algorithm
+    controller.update({f'{scenario.algorithm}.{k}': float(v)
+                       for k, v in scenario.algorithm_options})
     if lockstep:
         target_file = directory / 'target_scenario.yaml'
         target_file.write_text(yaml.safe_dump({'scenario': {

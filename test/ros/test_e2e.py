@@ -100,15 +100,19 @@ def test_all_nodes_exit_zero_on_sigint_and_sigterm(processes):
     assert all('Traceback' not in processes.output(p) for p in procs)
 
 
-@pytest.mark.parametrize('name, stabilizer, deadtime', [
-    ('E1', False, 0.0),
-    ('E3', True, 0.3),
+@pytest.mark.parametrize('name, stabilizer, deadtime, algorithm', [
+    ('E1', False, 0.0, ('paper', ())),
+    ('E3', True, 0.3, ('paper', ())),
+    # A baseline with an option runs on the node exactly as in simulate(): one control loop.
+    ('E3', False, 0.3, ('smith', (('window', 0.25),))),
+    ('E3', False, 0.3, ('admittance', ())),
 ])
-def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime):
+def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, algorithm):
     base = Scenario.from_yaml(os.path.join(ROOT, 'config', 'scenarios', f'{name}.yaml'))
     scenario = replace(base, deadtime=deadtime, duration=3.0, start_time=0.5,
                        controller=replace(base.controller, stabilizer_enabled=stabilizer),
-                       target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 1.5]))
+                       target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 1.5]),
+                       algorithm=algorithm[0], algorithm_options=algorithm[1])
     trace, metrics, codes = bringup.run({}, scenario, lockstep=True)
     offline = simulate(scenario)
     assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}

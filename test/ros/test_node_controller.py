@@ -251,3 +251,94 @@ def test_qos_event_handlers_are_replaced_by_a_periodic_incompatibility_check(ros
     ros.spin_for(0.2)
     watch.check()
     assert watch.incompatible == 1      # reported once, and only the incompatible pair
+
+
+# ---------------------------------------------------------------- fail-safe (fault campaign)
+def test_joint_states_of_another_joint_are_dropped_and_the_valve_stays_closed(ros):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    feed = rig._feed
+
+    def wrong_joint():
+        # The fault campaign's ['boom_swing', 'cylinder']-order mistake, minus the cylinder.
+        feed()
+        j = JointState(name=['boom_swing', 'stick'], position=[0.5, 0.2])
+        j.header.stamp = rig.io.get_clock().now().to_msg()
+        rig.pub_j.publish(j)
+    rig.position = math.nan          # the right joint disappears (dropped as non-finite)
+    rig.io.create_timer(0.01, wrong_joint)
+    counts = rig.node.loop.counts
+    assert ros.spin_until(lambda: counts['wrong_joint_messages'] > 5, 3.0)
+    assert ros.spin_until(lambda: rig.commands[-1] == 0.0, 2.0)
+    assert ros.spin_until(lambda: any(d.level == DiagnosticStatus.ERROR and 'joint_states'
+                                      in d.message for d in rig.diagnostics), 3.0)
+
+
+def test_an_implausible_pressure_closes_the_valve_with_an_error_naming_it(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.2})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    rig.p_head = -ATMOSPHERIC_PRESSURE       # a broken wire: 0 Pa absolute
+    assert ros.spin_until(lambda: rig.commands[-1] == 0.0, 2.0)
+    assert ros.spin_until(lambda: any(
+        d.level == DiagnosticStatus.ERROR and 'head_pressure' in d.message
+        and '0 Pa below the plausible minimum' in d.message for d in rig.diagnostics), 3.0)
+    assert rig.node.loop.counts['implausible_samples'] > 5
+    values = {kv.key: kv.value for kv in rig.diagnostics[-1].values}
+    assert int(values['implausible_samples']) > 5
+
+
+def test_a_second_commander_on_valve_command_closes_the_valve_until_it_leaves(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.1})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    intruder = ros.node('second_controller')
+    pub = intruder.create_publisher(Float64, 'valve_command', RELIABLE)
+    assert ros.spin_until(lambda: rig.node.loop.supervisor.interlock, 5.0)
+    assert 'another publisher on valve_command: /second_controller' in \
+        rig.node.loop.supervisor.interlock
+    ros.spin_for(0.05)               # a command published before the check is still in flight
+    mark = len(rig.commands)
+    ros.spin_for(0.2)
+    assert rig.commands[mark:] and all(u == 0.0 for u in rig.commands[mark:])
+    assert any(d.level == DiagnosticStatus.ERROR and 'second_controller' in d.message
+               for d in rig.diagnostics)
+    intruder.destroy_publisher(pub)
+    assert ros.spin_until(lambda: not rig.node.loop.supervisor.interlock, 5.0)
+    assert ros.spin_until(lambda: rig.commands[-1] > 0.0, 3.0)
+
+
+def test_a_command_with_no_subscriber_is_reported(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.1})
+    rig.wait_matched()
+    assert ros.spin_until(lambda: rig.diagnostics and not rig.node._no_subscriber, 3.0)
+    # The test node is the only subscriber of valve_command: remove it.
+    for sub in list(rig.io.subscriptions):
+        if sub.topic_name == '/valve_command':
+            rig.io.destroy_subscription(sub)
+    assert ros.spin_until(lambda: rig.node._no_subscriber, 5.0)
+    assert ros.spin_until(lambda: any('no subscriber' in d.message
+                                      for d in rig.diagnostics), 3.0)
+
+
+@pytest.mark.parametrize('overrides, match', [
+    ({'algorithm': 'lqr'}, 'algorithm must be one of'),
+    ({'smith.window': 0.2}, "smith.window is set but algorithm is 'paper'"),
+    ({'algorithm': 'pi', 'pi.integral_gain': -1.0}, 'integral_gain must be >= 0'),
+])
+def test_algorithm_and_options_are_validated_at_start(ros, overrides, match):
+    from hydro_force_control.ros.nodes.common import ConfigError
+    with pytest.raises(ConfigError, match=match):
+        Rig(ros, overrides)
+
+
+def test_a_baseline_runs_on_the_node_by_name(ros):
+    rig = Rig(ros, {'algorithm': 'pi', 'pi.operating_force': 300.0})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    assert type(rig.node.loop.algorithm).__name__ == 'PIForceController'
