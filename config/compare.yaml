@@ -2,6 +2,8 @@
 # Every controller runs on every case; the paper_lab plant preset is used unchanged for all.
 # Deadtime convention of the paper (ERRATA reading notes): `deadtime` is the software deadtime
 # inserted on top of the rig's own ~0.03 s, and T^_d (estimated_deadtime) is set from it.
+# Every registered algorithm runs; this list only gives labels and settings (a registered
+# algorithm missing here runs under its registry name with its default options).
 controllers:
   - {label: 'paper (36)', algorithm: paper, controller: {stabilizer_enabled: true}}
   - {label: 'paper (13)', algorithm: paper, controller: {stabilizer_enabled: false}}

@@ -7,7 +7,6 @@ with the controller's parameters; :func:`play` republishes a bag with its timing
 driving ``/clock``. rclpy is imported inside the functions, so the module imports without ROS.
 """
 
-import importlib
 import math
 from pathlib import Path
 import sys
@@ -59,12 +58,11 @@ def _publisher_qos(offered):
 
 
 def _message_class(msgtype):
-    pkg, _, name = msgtype.partition('/msg/')
     try:
-        return getattr(importlib.import_module(f'{pkg}.msg'), name)
-    except (ImportError, AttributeError):
-        raise BagError(f'unknown message type {msgtype}: the Python package {pkg} is not '
-                       'installed') from None
+        return interfaces.message_class(msgtype)
+    except (LookupError, ValueError) as e:
+        raise BagError(str(e) if isinstance(e, LookupError) else
+                       f'unknown message type {msgtype}') from None
 
 
 def _hidden(topic):

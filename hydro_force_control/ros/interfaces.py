@@ -8,6 +8,7 @@ the bag decoders and the benchmarks are derived from them; docs/ros.md's topic t
 the docs use it without rclpy.
 """
 
+import importlib
 from typing import NamedTuple
 
 from hydro_force_control.control_loop import STATE_FIELDS
@@ -116,6 +117,21 @@ _SERVICES = {s.path: s for s in SERVICES}
 def topic(path):
     """Return the :class:`Topic` at ``path`` (e.g. ``'/valve_command'``)."""
     return _BY_PATH[path]
+
+
+def message_class(msgtype):
+    """
+    Return the Python class of a ROS type name such as ``'std_msgs/msg/Float64'``.
+
+    The message package is imported on this call, not when this module is imported;
+    ``LookupError`` names a type whose package is not installed.
+    """
+    package, kind, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ImportError, AttributeError):
+        raise LookupError(f'unknown message type {msgtype}: the Python package {package} is '
+                          'not installed') from None
 
 
 def service(path):

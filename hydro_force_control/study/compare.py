@@ -28,7 +28,7 @@ import sys
 import time
 from typing import Optional
 
-from hydro_force_control.algorithms import make_controller
+from hydro_force_control.algorithms import ALGORITHMS, make_controller
 from hydro_force_control.hydraulics import QuasiStaticModel
 from hydro_force_control.plotting import pyplot
 from hydro_force_control.resources import config_dir
@@ -83,6 +83,11 @@ def load_config(path=CONFIG_PATH, quick=False):
                 'stiffness_sweep', 'chirp'):
         if key not in spec:
             raise ValueError(f'{path}: missing key {key!r}')
+    # Every registered algorithm takes part: the file gives labels and settings to those that
+    # need them (the paper's two variants); any other one runs under its registry name.
+    listed = {c.get('algorithm') for c in spec['controllers']}
+    spec['controllers'] = list(spec['controllers']) + [
+        {'label': name, 'algorithm': name} for name in ALGORITHMS if name not in listed]
     labels = [c.get('label') for c in spec['controllers']]
     if PAPER_LABEL not in labels:
         raise ValueError(f'{path}: controllers must include {PAPER_LABEL!r}')

@@ -10,6 +10,16 @@ import pytest
 ALL_CONTROLLERS = ('paper (36)', 'paper (13)', 'proxy large B_x', 'smith', 'admittance', 'pi')
 
 
+def test_every_registered_algorithm_takes_part(monkeypatch):
+    from hydro_force_control import algorithms
+    entry = algorithms.ALGORITHMS['pi']
+    monkeypatch.setitem(algorithms.ALGORITHMS, 'pi_copy', entry)
+    config = compare.load_config(quick=True)
+    labels = [c['label'] for c in config['controllers']]
+    assert labels == list(ALL_CONTROLLERS) + ['pi_copy']
+    assert {c.controller for c in compare.build_cases(config)} == {*ALL_CONTROLLERS, 'pi_copy'}
+
+
 @pytest.fixture(scope='module')
 def quick_run(tmp_path_factory):
     """Run ``experiments compare --quick`` once with a doc to update; yield (out, doc, rc)."""

@@ -7,7 +7,6 @@ with the node's own builder, the same dataclass constructors the offline code us
 accepted changes to the node to apply at its next cycle boundary.
 """
 
-import importlib
 import math
 import sys
 
@@ -47,22 +46,17 @@ def qos(kind):
                     else DurabilityPolicy.VOLATILE))
 
 
-def message_class(msgtype):
-    """Return the rclpy message class of a type name such as ``'std_msgs/msg/Float64'``."""
-    package, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), name)
-
-
 def publisher(node, path, qos_kind=None):
     """Create ``node``'s publisher of the interface-table topic at ``path``."""
     t = interfaces.topic(path)
-    return node.create_publisher(message_class(t.msgtype), t.name, qos(qos_kind or t.qos))
+    return node.create_publisher(interfaces.message_class(t.msgtype), t.name,
+                                 qos(qos_kind or t.qos))
 
 
 def subscription(node, path, callback, qos_kind=None):
     """Create ``node``'s subscription to the interface-table topic at ``path``."""
     t = interfaces.topic(path)
-    return node.create_subscription(message_class(t.msgtype), t.name, callback,
+    return node.create_subscription(interfaces.message_class(t.msgtype), t.name, callback,
                                     qos(qos_kind or t.sub_qos or t.qos))
 
 
