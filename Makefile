@@ -31,6 +31,11 @@ test: venv
 	@$(ROS_ENV) $(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
 	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
+FAST := not ros and not slow and not linter and not flake8 and not pep257
+# The edit-test loop: everything but the DDS, slow-simulation and linter tests (seconds).
+test-fast: venv
+	@$(ROS_ENV) $(PY) -m pytest -q -m "$(FAST)" $(PYTEST_ARGS)
+
 bench: venv
 	@$(ROS_ENV) $(PY) -m bench
 
