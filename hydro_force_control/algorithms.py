@@ -59,34 +59,35 @@ class AlgorithmEntry(NamedTuple):
     summary: str
 
 
-_PM = ('deg', 'Phase margin the tuning rule aims at')
-_RIG = ('s', "The rig's own deadtime from command to motion, added to T^_d by the tuning rule")
-_BX = ('N s/m', 'Proxy viscosity B_x (skips the tuning rule)')
+# Options several baselines share: their tuning rule's inputs, or B_x set by hand.
+_TUNING = {
+    'proxy_viscosity': ('N s/m', 'Proxy viscosity B_x (skips the tuning rule)'),
+    'phase_margin_deg': ('deg', 'Phase margin the tuning rule aims at'),
+    'rig_deadtime': ('s', "The rig's own deadtime from command to motion, added to T^_d by the "
+                     'tuning rule'),
+}
+_W0 = {'hydraulic_stiffness': ('N/m', 'Hydraulic stiffness W_0 of the tuning model')}
 
 #: name -> entry. The order is the order of reports and parameter tables.
 ALGORITHMS = {
     'paper': AlgorithmEntry(ForceController, {}, 'eq. (13), or eq. (36) with the stabilizer'),
-    'proxy_large_bx': AlgorithmEntry(ProxyLargeBx, {
-        'proxy_viscosity': _BX, 'phase_margin_deg': _PM, 'rig_deadtime': _RIG,
-        'hydraulic_stiffness': ('N/m', 'Hydraulic stiffness W_0 of the tuning model')},
+    'proxy_large_bx': AlgorithmEntry(
+        ProxyLargeBx, {**_TUNING, **_W0},
         'eq. (13) with B_x from the phase margin at T^_d + rig deadtime'),
     'smith': AlgorithmEntry(SmithPredictorProxy, {
         'prediction_stiffness': ('N/m', 'Stiffness K_s of the force prediction (default K^_r)'),
-        'window': ('s', 'Prediction window (default T^_d)'),
-        'proxy_viscosity': _BX, 'phase_margin_deg': _PM, 'rig_deadtime': _RIG,
-        'hydraulic_stiffness': ('N/m', 'Hydraulic stiffness W_0 of the tuning model')},
+        'window': ('s', 'Prediction window (default T^_d)'), **_TUNING, **_W0},
         'eq. (13) on the force predicted one deadtime ahead'),
     'admittance': AlgorithmEntry(AdmittanceController, {
         'position_gain': ('1/s', 'Gain of the inner position loop'),
         'crossover_fraction': ('1', 'Position-loop crossover as a fraction of 1/T_total'),
-        'proxy_viscosity': _BX, 'phase_margin_deg': _PM, 'rig_deadtime': _RIG},
-        'proxy integrated to a position tracked by an inner position loop'),
+        **_TUNING}, 'proxy integrated to a position tracked by an inner position loop'),
     'pi': AlgorithmEntry(PIForceController, {
         'proportional_gain': ('1/N', 'Proportional gain on the force error'),
         'integral_gain': ('1/(N s)', 'Integral gain on the force error'),
         'operating_force': ('N', 'Force at which the valve gain is linearised'),
         'closed_loop_time_constant': ('s', 'SIMC closed-loop time constant'),
-        'rig_deadtime': _RIG},
+        'rig_deadtime': _TUNING['rig_deadtime']},
         'PI on the force error straight to the valve, SIMC tuning'),
 }
 

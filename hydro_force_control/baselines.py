@@ -94,8 +94,6 @@ class ProxyLargeBx(ForceController):
     ``phase_margin_deg``, ``rig_deadtime`` (s), ``hydraulic_stiffness`` (``W_0``, N/m).
     """
 
-    OPTIONS = ('proxy_viscosity', 'phase_margin_deg', 'rig_deadtime', 'hydraulic_stiffness')
-
     def __init__(self, params, model=None, proxy_viscosity=None,
                  phase_margin_deg=DEFAULT_PHASE_MARGIN_DEG, rig_deadtime=RIG_DEADTIME,
                  hydraulic_stiffness=PAPER_RIG['W_0']):
@@ -141,8 +139,7 @@ class SmithPredictorProxy:
     ``rig_deadtime`` (s), ``hydraulic_stiffness`` (``W_0``, N/m).
     """
 
-    OPTIONS = ('prediction_stiffness', 'window', 'proxy_viscosity', 'phase_margin_deg',
-               'rig_deadtime', 'hydraulic_stiffness')
+    uses_position = False
 
     def __init__(self, params, model=None, prediction_stiffness=None, window=None,
                  proxy_viscosity=None, phase_margin_deg=DEFAULT_PHASE_MARGIN_DEG,
@@ -233,8 +230,6 @@ class AdmittanceController:
     (N s/m, skips the rule), ``phase_margin_deg``, ``rig_deadtime`` (s).
     """
 
-    OPTIONS = ('position_gain', 'crossover_fraction', 'proxy_viscosity', 'phase_margin_deg',
-               'rig_deadtime')
     #: ``simulation.simulate`` passes the encoder position as the 4th argument of ``step``.
     uses_position = True
 
@@ -339,8 +334,7 @@ class PIForceController:
     ``rig_deadtime`` (s).
     """
 
-    OPTIONS = ('proportional_gain', 'integral_gain', 'operating_force',
-               'closed_loop_time_constant', 'rig_deadtime')
+    uses_position = False
 
     def __init__(self, params, model=None, proportional_gain=None, integral_gain=None,
                  operating_force=450.0, closed_loop_time_constant=None,

@@ -127,6 +127,9 @@ class ForceController:
     Plain values in, plain values out; the caller owns timing (call every ``period``).
     """
 
+    #: The control loop passes no encoder position to :meth:`step` (``algorithms.Algorithm``).
+    uses_position = False
+
     def __init__(self, params=None, model=None):
         self.model = model if model is not None else QuasiStaticModel()
         self._history = deque()

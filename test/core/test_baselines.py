@@ -245,3 +245,16 @@ def test_each_baseline_settles_on_a_short_rubber_scenario_without_deadtime(name)
     assert m['settling_time_max'] < 4.0
     assert m['steady_rms_max'] < 15.0 and m['steady_bias_max_abs'] < 10.0
     assert m['relief_fraction'] == 0.0
+
+
+@pytest.mark.parametrize('name', sorted(ALGORITHMS))
+def test_every_registered_algorithm_satisfies_the_protocol(name):
+    import inspect
+    from hydro_force_control.algorithms import Algorithm
+    entry = ALGORITHMS[name]
+    assert isinstance(make_controller(name, params(), MODEL), Algorithm)
+    # The registry's options are exactly the class's keyword options (no drift between them).
+    accepted = set(inspect.signature(entry.cls.__init__).parameters) - {'self', 'params',
+                                                                        'model'}
+    assert set(entry.options) == accepted
+    assert all(unit and text for unit, text in entry.options.values())

@@ -174,8 +174,7 @@ def test_theta_s_answers_every_finite_input_within_the_valve_range(v, f):
 
 @settings(max_examples=300, deadline=None)
 @given(f=ANY_FLOAT, f_d=ANY_FLOAT, v=ANY_FLOAT, stabilizer=st.booleans())
-def test_the_controller_step_returns_a_command_or_refuses_with_value_error(f, f_d, v,
-                                                                          stabilizer):
+def test_the_controller_step_returns_a_command_or_refuses_non_finite(f, f_d, v, stabilizer):
     from hydro_force_control.controller import ForceController
     ctrl = ForceController(ControllerParams(stabilizer_enabled=stabilizer))
     finite = all(math.isfinite(x) for x in (f, f_d, v))

@@ -114,7 +114,7 @@ def test_no_import_cycle_between_modules():
     assert not cycles, '\n'.join(cycles)
 
 
-_BLOCKER = '''
+_BLOCKER = """
 import importlib.abc, sys
 BLOCKED = {blocked!r}
 class Block(importlib.abc.MetaPathFinder):
@@ -123,7 +123,7 @@ class Block(importlib.abc.MetaPathFinder):
             raise ImportError(f'{{name}} is blocked by the test')
         return None
 sys.meta_path.insert(0, Block())
-'''
+"""
 
 
 def _run_blocked(code, blocked):
