@@ -8,19 +8,23 @@ import tempfile
 
 from hydro_force_control.bag import BagError, CommandError, plot, recording, replay, storage
 from hydro_force_control.ros import interfaces
+from hydro_force_control.yamlio import parse_yaml
 import numpy as np
 
 # --------------------------------------------------------------------------- offline commands
 
 
 def _parse_sets(sets):
-    import yaml
+    # Values are read as rcl reads ``-p name:=value`` (YAML 1.2: ``3.0e4`` is a double).
     out = {}
     for s in sets or ():
         name, sep, text = s.partition(':=')
         if not sep or not name:
             raise CommandError(f'-p {s!r}: expected name:=value')
-        out[name] = yaml.safe_load(text)
+        try:
+            out[name] = parse_yaml(text)
+        except Exception:   # noqa: B902 (any YAML error is one line for the user)
+            raise CommandError(f'-p {s!r}: the value is not a YAML scalar') from None
     return out
 
 
@@ -89,13 +93,17 @@ def replay_command(bag, out, params_files=(), sets=(), mode='auto'):
     if params_files:
         values.update(storage.load_params_files(params_files))
         source = ('recorded + ' if rec.parameters else '') + ', '.join(params_files)
-    values.update(_parse_sets(sets))
+    overrides = _parse_sets(sets)
+    values.update(overrides)
+    if overrides:
+        source += ' + -p ' + ', '.join(f'{k}:={v!r}' for k, v in overrides.items())
     config = replay.replay_config(values)
     if mode == 'state' or (mode == 'auto' and rec.has(interfaces.STATE_TOPIC)):
         rec.require(interfaces.STATE_TOPIC, why='for a replay from the recorded state')
     result = replay.replay(rec, config, mode)
     metrics = replay.replay_metrics(result, config)
     metrics['parameters'] = source
+    metrics['overrides'] = overrides
     tmp = _tmp_beside(out)
     try:
         result.to_csv(tmp / 'replay.csv')

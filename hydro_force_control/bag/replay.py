@@ -8,6 +8,7 @@ lockstep recordings, approximate in real time). Both drive
 """
 
 from dataclasses import dataclass
+import difflib
 import math
 
 from hydro_force_control.bag import BagError
@@ -53,7 +54,9 @@ def replay_config(values):
     specs = {s.name: s for s in controller_specs()}
     unknown = sorted(set(values) - set(specs) - IGNORED_ROS_PARAMETERS)
     if unknown:
-        raise BagError(f'unknown controller parameter(s) {", ".join(unknown)}')
+        close = difflib.get_close_matches(unknown[0], list(specs), n=1)
+        hint = f' (did you mean {close[0]}?)' if close else ''
+        raise BagError(f'unknown controller parameter {unknown[0]}{hint}')
     full = {name: s.default for name, s in specs.items()}
     full.update({k: v for k, v in values.items() if k in specs})
     try:

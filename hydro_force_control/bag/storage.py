@@ -403,7 +403,7 @@ def load_params_files(paths, node='controller'):
     values = {}
     for p in paths:
         try:
-            data = yaml.safe_load(Path(p).read_text())
+            data = parse_yaml(Path(p).read_text())
         except OSError as e:
             raise BagError(f'params file {str(p)!r}: {e.strerror}') from None
         except yaml.YAMLError as e:

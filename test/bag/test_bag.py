@@ -10,6 +10,7 @@ import json
 import os
 from pathlib import Path
 import shutil
+import sys
 
 from hydro_force_control.bag import BagError, recording, replay, storage
 from hydro_force_control.control_loop import STATE_FIELDS
@@ -36,9 +37,14 @@ PACKAGE_TYPES = sorted(set(interfaces.PACKAGE_TOPICS.values()) | {'rosgraph_msgs
 
 
 def installed_json_hash(msgtype):
-    """Read the hash straight from the Jazzy wheel's type description file."""
+    """Read the hash straight from the installed type description file (wheel or Jazzy)."""
     pkg, _, name = msgtype.partition('/msg/')
-    path = ROOT / '.venv' / 'share' / pkg / 'msg' / f'{name}.json'
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+    try:
+        share = Path(get_package_share_directory(pkg))
+    except (PackageNotFoundError, OSError):   # wheels: share/ under the environment prefix
+        share = Path(sys.prefix) / 'share' / pkg
+    path = share / 'msg' / f'{name}.json'
     data = json.loads(path.read_text())
     return next(h['hash_string'] for h in data['type_hashes'] if h['type_name'] == msgtype)
 
@@ -274,3 +280,32 @@ def test_writer_metadata_is_version_9_mcap_with_installed_hashes(tmp_path):
     meta = info['topics_with_message_count'][0]['topic_metadata']
     assert meta['type_description_hash'] == installed_json_hash('sensor_msgs/msg/FluidPressure')
     assert meta['offered_qos_profiles'][0]['reliability'] == 'reliable'
+
+
+def test_replay_reads_values_as_ros_does_and_lists_the_overrides(sim_bag, tmp_path):
+    path, _, _ = sim_bag
+    runs = {}
+    for label, args in (('plain', ['-p', 'proxy_viscosity:=30000.0']),
+                        ('exponent', ['-p', 'proxy_viscosity:=3.0e4'])):
+        out = tmp_path / label
+        assert bag.main(['replay', str(path), *args, '--out', str(out)]) == 0
+        runs[label] = json.loads((out / 'metrics.json').read_text())
+    assert runs['exponent']['proxy_viscosity'] == 30000.0
+    assert runs['exponent']['max_abs_du'] == runs['plain']['max_abs_du'] > 1e-3
+    assert runs['exponent']['overrides'] == {'proxy_viscosity': 30000.0}
+    assert '-p proxy_viscosity:=30000.0' in runs['exponent']['parameters']
+    params = tmp_path / 'exp.yaml'
+    params.write_text('controller:\n  ros__parameters:\n    proxy_viscosity: 3.0e4\n')
+    out = tmp_path / 'file'
+    assert bag.main(['replay', str(path), '--params', str(params), '--out', str(out)]) == 0
+    assert json.loads((out / 'metrics.json').read_text())['max_abs_du'] == \
+        runs['plain']['max_abs_du']
+
+
+def test_replay_refuses_an_unknown_parameter_naming_the_closest(sim_bag, tmp_path, capsys):
+    path, _, _ = sim_bag
+    assert bag.main(['replay', str(path), '-p', 'proxy_viscocity:=3.0e4', '--out',
+                     str(tmp_path / 'x')]) == 2
+    err = capsys.readouterr().err
+    assert 'unknown controller parameter proxy_viscocity (did you mean proxy_viscosity?)' \
+        in err and len(err.strip().splitlines()) == 1
