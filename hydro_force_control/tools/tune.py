@@ -64,9 +64,12 @@ def _table(plant, b_xs, deadtime, period):
         d = analysis.max_stable_delay_samples(T=period, **loop)
         # d = -1: the sampled loop is unstable even without delay (crossover near pi / T).
         samples, seconds = (f'{d:9d}', f'{d * period:9.3f}') if d >= 0 else ('unstable', '-')
-        lines.append(f'{b_x:12.4g} {cond:10.3e} {m.delay_margin:10.4f} '
-                     f'{m.phase_margin_deg:11.2f} {m.crossover_frequency:11.3f} '
-                     f'{samples:>9} {seconds:>9} {m.min_delay_margin:10.4f}')
+        # A negative phase margin at T_d means eq. (13) is unstable at that deadtime: say so
+        # (an angle such as -690 deg reads as a number to trust).
+        pm = f'{m.phase_margin_deg:11.2f}' if m.phase_margin_deg >= 0.0 else f'{"unstable":>11}'
+        lines.append(f'{b_x:12.4g} {cond:10.3e} {m.delay_margin:10.4f} {pm} '
+                     f'{m.crossover_frequency:11.3f} {samples:>9} {seconds:>9} '
+                     f'{m.min_delay_margin:10.4f}')
     return lines
 
 
@@ -156,6 +159,11 @@ def main(argv=None):
           f'{args.deadtime:g} s: B_x = {rec.B_x:.4g} N s/m (w_c = {rec.crossover_frequency:.3g} '
           f'rad/s, closed-loop bandwidth {rec.bandwidth:.3g} rad/s = '
           f'{rec.bandwidth / (2.0 * math.pi):.3g} Hz)')
+    print('These margins and the recommendation are for eq. (13), the proxy without the '
+          'stabilizer (stabilizer_enabled: false). With the stabilizer on (eq. 36, the shipped '
+          'config) the energy bound, not the phase margin, keeps the loop stable: the shipped '
+          'B_x = 1e4 N s/m with T^_d = T_d is stable in the experiments (E3) although eq. (13) '
+          'with it is unstable beyond d_max.')
     if args.plot:
         try:
             _plot(args.plot, plant, args.proxy_viscosity, args.deadtime, args.period, rec.B_x)

@@ -320,6 +320,9 @@ def test_tune_prints_table_recommendation_and_writes_plot(tmp_path, capsys):
     assert float(rows[1][6]) == pytest.approx(0.16)
     assert 'recommended proxy_viscosity' in out
     assert png.exists() and png.stat().st_size > 1000
+    # B_x = 1e4 at T_d = 0.3 s is beyond its delay margin (0.035 s): unstable, not -690 deg.
+    assert rows[0][3] == rows[1][3] == 'unstable'
+    assert 'for eq. (13), the proxy without the stabilizer' in out
 
 
 def test_tune_rejects_negative_stiffness_with_exit_code_2(capsys):
