@@ -342,3 +342,20 @@ def test_a_baseline_runs_on_the_node_by_name(ros):
     rig.target(700.0)
     assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
     assert type(rig.node.loop.algorithm).__name__ == 'PIForceController'
+
+
+def test_the_end_of_a_closed_valve_and_applied_parameters_are_logged(ros, capfd):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    rig.feeding = False
+    assert ros.spin_until(lambda: rig.commands[-1] == 0.0, 2.0)
+    rig.feeding = True
+    assert ros.spin_until(lambda: rig.commands[-1] > 0.0, 2.0)
+    rig.node.set_parameters([Parameter('estimated_deadtime', value=0.5)])
+    ros.spin_for(0.1)
+    err = capfd.readouterr().err
+    assert 'valve closed (u = 0): stale or absent sensor data' in err
+    assert 'control resumed (the valve closed until now: stale or absent sensor data' in err
+    assert 'parameters applied at a cycle boundary: estimated_deadtime = 0.5' in err

@@ -48,6 +48,7 @@ class ControllerNode(Node):
         except ValueError as e:
             raise ConfigError(f'invalid parameters: {e}') from None
         self.throttle = Throttle(cfg.wiring['warn_throttle'])
+        self._applied_values = dict(self.glue.values)
         self._last_diag = None
         self._window_start = None
         self._window_ticks = 0
@@ -134,7 +135,11 @@ class ControllerNode(Node):
         if cfg.controller.period != old_period and self.timer is not None:
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(cfg.controller.period, self._tick)
-        self.get_logger().info('parameters applied at a cycle boundary')
+        changed = {k: v for k, v in self.glue.values.items()
+                   if not _same(self._applied_values.get(k), v)}
+        self._applied_values = dict(self.glue.values)
+        listed = ', '.join(f'{k} = {v!r}' for k, v in sorted(changed.items()))
+        self.get_logger().info(f'parameters applied at a cycle boundary: {listed}')
 
     def _cycle(self, now):
         self._apply_pending()
@@ -156,6 +161,9 @@ class ControllerNode(Node):
                 self.get_logger().error(c.fault)
             elif c.reason:
                 self.get_logger().warning(f'valve closed (u = 0): {c.reason}')
+            elif previous is not None:
+                self.get_logger().info('control resumed (the valve closed until now: '
+                                       f'{previous.reason})')
             self._publish_diagnostics()
 
     # ------------------------------------------------------------------ health
@@ -239,6 +247,11 @@ class ControllerNode(Node):
         for stream, age in sup.ages(now).items():
             values[f'{stream}_age_s'] = age
         self.pub_diag.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message, values))
+
+
+def _same(a, b):
+    # Parameter values compare equal, NaN ("not set") included.
+    return a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
 
 
 def _load_profile(path, period):
