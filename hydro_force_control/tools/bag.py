@@ -21,9 +21,10 @@ import json
 import signal
 import sys
 
-from hydro_force_control.bag import BagError, CommandError, storage
-from hydro_force_control.bag.commands import export_command, plot_command, replay_command
-from hydro_force_control.bag.rosio import play, record
+from hydro_force_control.bag import BagError, CommandError
+
+#: What the bag tools need beyond ROS itself (Jazzy has no rosdep keys for them).
+INSTALL_HINT = 'pip install rosbags==0.11.9 mcap==1.6.0'
 
 # --------------------------------------------------------------------------- command line
 
@@ -85,6 +86,18 @@ def main(argv=None):
     rcl_args = [sys.argv[0]] + ros_args
     # SIGTERM ends a recording like SIGINT does (writer closed, metadata written).
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        # Imported here so that a missing dependency is one line, not a traceback.
+        from hydro_force_control.bag import storage
+        from hydro_force_control.bag.commands import (export_command, plot_command,
+                                                      replay_command)
+        from hydro_force_control.bag.rosio import play, record
+        if args.command == 'reindex':
+            import mcap  # noqa: F401 (reindex reads the mcap records itself)
+    except ImportError as e:
+        print(f'bag {args.command}: error: {e.name or e} is not installed; the bag tools need '
+              f'rosbags and mcap ({INSTALL_HINT})', file=sys.stderr)
+        return 2
     try:
         if args.command == 'record':
             counts = record(args.output, args.topics, args.all, args.duration,

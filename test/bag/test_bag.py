@@ -309,3 +309,22 @@ def test_replay_refuses_an_unknown_parameter_naming_the_closest(sim_bag, tmp_pat
     err = capsys.readouterr().err
     assert 'unknown controller parameter proxy_viscocity (did you mean proxy_viscosity?)' \
         in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('blocked', ['rosbags', 'mcap'])
+def test_bag_without_its_dependencies_says_what_to_install(tmp_path, blocked):
+    code = ('import importlib.abc, sys\n'
+            'class B(importlib.abc.MetaPathFinder):\n'
+            '    def find_spec(self, name, path=None, target=None):\n'
+            f'        if name.split(".")[0] == {blocked!r}:\n'
+            '            raise ImportError(name=name)\n'
+            'sys.meta_path.insert(0, B())\n'
+            'from hydro_force_control.tools import bag\n'
+            f'sys.exit(bag.main(["reindex", {str(tmp_path)!r}]))\n')
+    import subprocess
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr
+    assert f'{blocked} is not installed' in result.stderr and 'pip install rosbags' in \
+        result.stderr
