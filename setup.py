@@ -7,11 +7,12 @@ from setuptools import find_packages, setup
 PACKAGE = 'hydro_force_control'
 
 # One console script per executable; `ros2 run hydro_force_control <name>` finds them in
-# lib/hydro_force_control (see setup.cfg).
+# lib/hydro_force_control (see setup.cfg). The nodes start through ros.nodes.entry, which
+# installs the stop-signal handlers before the node module's (slow) imports.
 CONSOLE_SCRIPTS = [
-    'controller = hydro_force_control.ros.nodes.controller_node:main',
-    'plant = hydro_force_control.ros.nodes.plant_node:main',
-    'deadtime_relay = hydro_force_control.ros.nodes.deadtime_relay_node:main',
+    'controller = hydro_force_control.ros.nodes.entry:controller',
+    'plant = hydro_force_control.ros.nodes.entry:plant',
+    'deadtime_relay = hydro_force_control.ros.nodes.entry:deadtime_relay',
     'bringup = hydro_force_control.tools.bringup:main',
     'bag = hydro_force_control.tools.bag:main',
     'tune = hydro_force_control.tools.tune:main',

@@ -7,18 +7,25 @@ with the node's own builder, the same dataclass constructors the offline code us
 accepted changes to the node to apply at its next cycle boundary.
 """
 
+import difflib
 import math
 import sys
+import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hydro_force_control.ros.parameters import QOS
+from hydro_force_control.ros.nodes import signals
+from hydro_force_control.ros.paramcheck import check_arguments, ParamsError
+from hydro_force_control.ros.parameters import NODE_SPECS, QOS
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 _PARAM_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
                 bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
@@ -45,7 +52,7 @@ def qos(kind):
 
 
 def descriptor(spec):
-    """Return the ParameterDescriptor of a :class:`~hydro_force_control.ros.parameters.ParamSpec`."""
+    """Return the ParameterDescriptor of a :class:`~.parameters.ParamSpec` row."""
     unit = '' if spec.unit in ('', '1') else f' [{spec.unit}]'
     d = ParameterDescriptor(description=spec.description + unit, type=_PARAM_TYPES[spec.type],
                             read_only=spec.read_only)
@@ -93,6 +100,7 @@ class ParameterGlue:
         self.pending = None
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
+        refuse_unknown_names(node)
 
     def _check_open(self, name, value):
         s = self.specs[name]
@@ -100,7 +108,8 @@ class ParameterGlue:
             raise ConfigError(f'parameter {name} must be > {s.min:g}, got {value!r}')
 
     def _on_set(self, params):
-        # Validation only: parameters this node does not own (use_sim_time) pass through.
+        # Validation only: the node's other declared parameters (use_sim_time, another glue's
+        # rows) pass through; undeclared names never get here (refuse_unknown_names).
         candidate = dict(self.values)
         for p in params:
             if p.name not in self.specs:
@@ -134,6 +143,61 @@ class ParameterGlue:
         """Return the configuration accepted since the last call, or None."""
         pending, self.pending = self.pending, None
         return pending
+
+
+def refuse_unknown_names(node):
+    """
+    Make the node's set_parameters services refuse undeclared names with a reason naming them.
+
+    rclpy answers a ``ros2 param set`` of an undeclared name with ``Invalid access to undeclared
+    parameter(s): []`` (it formats an exhausted generator). The services' callbacks are wrapped
+    once per node: a request naming undeclared parameters is refused with their names and the
+    closest declared ones; declared names (also ROS's own, such as ``use_sim_time``) go to
+    rclpy's callbacks unchanged.
+    """
+    if getattr(node, '_hfc_refuses_unknown_names', False):
+        return
+    node._hfc_refuses_unknown_names = True
+    base = node.get_name() + '/'
+    for srv in node.services:
+        if srv.srv_name == base + 'set_parameters' and srv.srv_type is SetParameters:
+            srv.callback = _guard_set_parameters(node, srv.callback)
+        elif (srv.srv_name == base + 'set_parameters_atomically'
+              and srv.srv_type is SetParametersAtomically):
+            srv.callback = _guard_set_parameters_atomically(node, srv.callback)
+
+
+def unknown_parameter_reason(node, name):
+    """Return why ``name`` cannot be set on ``node``: not declared, and the closest names."""
+    declared = node.list_parameters([], 0).names
+    match = difflib.get_close_matches(name, declared, n=1)
+    hint = f"; did you mean '{match[0]}'?" if match else ''
+    return f"unknown parameter '{name}' of {node.get_fully_qualified_name()}{hint}"
+
+
+def _guard_set_parameters(node, callback):
+    def set_parameters(request, response):
+        # One result per parameter, in order, as rclpy's own callback answers.
+        for p in request.parameters:
+            if node.has_parameter(p.name):
+                one = SetParameters.Request(parameters=[p])
+                response.results.extend(callback(one, SetParameters.Response()).results)
+            else:
+                response.results.append(SetParametersResult(
+                    successful=False, reason=unknown_parameter_reason(node, p.name)))
+        return response
+    return set_parameters
+
+
+def _guard_set_parameters_atomically(node, callback):
+    def set_parameters_atomically(request, response):
+        unknown = [p.name for p in request.parameters if not node.has_parameter(p.name)]
+        if not unknown:
+            return callback(request, response)
+        response.result = SetParametersResult(
+            successful=False, reason='; '.join(unknown_parameter_reason(node, n) for n in unknown))
+        return response
+    return set_parameters_atomically
 
 
 def drop_event_handlers(node):
@@ -245,40 +309,80 @@ def finite(*values):
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
 
 
+# Longest wait of the spin loop between two looks at the stop flag (s, steady clock): the
+# latency of a stop when the node has no other work.
+STOP_POLL_PERIOD = 0.05
+
+
 def run(node_class, args=None, name=None):
     """
     Run ``node_class()`` on a SingleThreadedExecutor until SIGINT/SIGTERM; return an exit code.
 
-    0 on a signal or an external shutdown; 2 with a one-line message (no traceback) when the
-    arguments, the params file or the parameters are invalid.
+    0 on a stop signal (at any moment, see :mod:`.signals`) or an external shutdown; 2 with a
+    one-line message (no traceback) when the arguments, the params file or the parameters are
+    invalid: every key of the node's params-file blocks and every ``-p`` override must be one of
+    the node's parameters (``parameters.NODE_SPECS[name]``) with the declared type
+    (:mod:`hydro_force_control.ros.paramcheck`), checked before ``rclpy.init``.
     """
-    exe = name or node_class.__name__
+    main_thread = threading.current_thread() is threading.main_thread()
+    if main_thread:
+        signals.install()   # again: main() may be called without the entry points
+        signals.hold()
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        return _run(node_class, list(args) if args is not None else list(sys.argv),
+                    name or node_class.__name__, name)
+    finally:
+        if main_thread:
+            signals.ignore()
+
+
+def _run(node_class, argv, exe, name):
+    if name in NODE_SPECS:
+        try:
+            check_arguments(argv, name, NODE_SPECS[name]())
+        except ParamsError as e:
+            print(f'{exe}: error: {_one_line(e)}', file=sys.stderr)
+            return 2
+    if signals.requested():
+        return 0
+    try:
+        # rclpy's signal handlers would raise KeyboardInterrupt anywhere (also in destroy_node)
+        # or shut the context down under a running callback: signals.py handles both signals.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as e:    # rcl parse errors (malformed/missing params file) are RCLError
         print(f'{exe}: error: invalid arguments or params file: {_one_line(e)}', file=sys.stderr)
         return 2
     node = None
+    code = 0
     try:
-        node = node_class()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        if not signals.requested():
+            node = node_class()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            # Wakes the executor so that the loop sees a stop request (the handler cannot
+            # interrupt the wait); steady, so a stalled /clock does not stop it.
+            node.create_timer(STOP_POLL_PERIOD, _no_op,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            while signals.requested() is None and rclpy.ok():
+                executor.spin_once()
+    except ExternalShutdownException:
         pass
     except _RCLError:
-        # SIGTERM shuts the context down from the signal handler; a callback in flight then
-        # fails to publish. That is a clean stop, not an error.
+        # An external shutdown of the context under a callback in flight that publishes.
         if rclpy.ok():
             raise
     except (ConfigError, ParameterException) as e:
         print(f'{exe}: error: {_one_line(e)}', file=sys.stderr)
-        return 2
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
+
+
+def _no_op():
+    pass
 
 
 def _one_line(e):
