@@ -124,9 +124,9 @@ class Child:
 
     def finish(self):
         """Wait for the exit (kill after STOP_TIMEOUT); return (exit code, output)."""
+        left = STOP_TIMEOUT - (time.monotonic() - self.sent_at)
         try:
-            code = self.proc.wait(timeout=max(0.1, STOP_TIMEOUT - (time.monotonic()
-                                                                  - self.sent_at)))
+            code = self.proc.wait(timeout=max(0.1, left))
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait(timeout=5.0)
