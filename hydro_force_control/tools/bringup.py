@@ -20,6 +20,7 @@ the nodes, so the bag holds the whole run.
 """
 
 import argparse
+from array import array
 from dataclasses import fields, replace
 import json
 import math
@@ -33,7 +34,7 @@ import time
 
 from hydro_force_control.bag.bagio import BagError
 from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
-                                           ros_arguments)
+                                               ros_arguments)
 from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
 import yaml
 
@@ -146,17 +147,79 @@ def stop_nodes(procs, timeout=10.0):
     return codes
 
 
-class Recorder:
-    """An rclpy node that records the controller state and the plant truth (and publishes f_d)."""
+class RowFile:
+    """
+    Rows of ``width`` float64 values appended to a binary file, ``ROWS_PER_WRITE`` at a time.
 
-    def __init__(self, context):
+    Memory stays bounded by the write buffer however long the run; :meth:`rows` maps the file
+    back as an ``(n, width)`` array (read-only memory map, nothing loaded).
+    """
+
+    ROWS_PER_WRITE = 2048
+
+    def __init__(self, path, width):
+        self.path = Path(path)
+        self.width = width
+        self.count = 0
+        self._buffer = array('d')   # native float64, as np.float64 reads it back
+        self._file = open(self.path, 'wb')
+
+    def append(self, values):
+        """Append one row (an iterable of exactly ``width`` floats)."""
+        self._buffer.extend(values)
+        self.count += 1
+        if len(self._buffer) >= self.ROWS_PER_WRITE * self.width:
+            self.flush()
+
+    def extend(self, block):
+        """Append the rows of an ``(n, width)`` numpy array."""
+        import numpy as np
+        self.flush()
+        block.astype(np.float64, copy=False).tofile(self._file)
+        self.count += len(block)
+
+    def flush(self):
+        """Write the buffered rows to the file."""
+        if self._buffer:
+            self._buffer.tofile(self._file)
+            del self._buffer[:]
+        self._file.flush()
+
+    def close(self):
+        """Write what is buffered and close the file (idempotent)."""
+        if not self._file.closed:
+            self.flush()
+            self._file.close()
+
+    def rows(self):
+        """Return the rows written so far as an ``(n, width)`` float64 array."""
+        import numpy as np
+        if not self._file.closed:
+            self.flush()
+        if self.count == 0:
+            return np.empty((0, self.width))
+        return np.memmap(self.path, dtype=np.float64, mode='r', shape=(self.count, self.width))
+
+
+class Recorder:
+    """
+    An rclpy node that records the controller state and the plant truth (and publishes f_d).
+
+    Every message is appended to a :class:`RowFile` in ``directory`` as it arrives (an arrival
+    sequence number, then the message's fields), so memory does not grow with the run; a message
+    whose length is not its topic's field count is dropped and counted in ``malformed``.
+    """
+
+    def __init__(self, context, directory):
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64, Float64MultiArray
         self.node = Node('bringup', context=context)
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.states = []
-        self.truths = []
+        self.states = RowFile(Path(directory) / 'state.f64', 1 + len(STATE_FIELDS))
+        self.truths = RowFile(Path(directory) / 'truth.f64', 1 + len(TRUTH_FIELDS))
+        self.first_state = None     # the first ~/state message's fields
+        self.malformed = 0
         self._seq = 0
         self.node.create_subscription(Float64MultiArray, 'controller/state', self._on_state,
                                       reliable)
@@ -175,66 +238,146 @@ class Recorder:
         return (self.state_subscription.get_publisher_count() > 0
                 and self.truth_subscription.get_publisher_count() > 0)
 
-    def _on_state(self, msg):
+    def _record(self, rows, data):
+        if len(data) != rows.width - 1:
+            self.malformed += 1
+            return False
         self._seq += 1
-        self.states.append((self._seq, time.monotonic(), list(msg.data)))
+        rows.append((float(self._seq), *data))
+        return True
+
+    def _on_state(self, msg):
+        if self._record(self.states, msg.data) and self.first_state is None:
+            self.first_state = list(msg.data)
 
     def _on_truth(self, msg):
-        self._seq += 1
-        self.truths.append((self._seq, time.monotonic(), list(msg.data)))
+        self._record(self.truths, msg.data)
 
     def publish_target(self, value):
         """Publish a target force (N)."""
         self.pub_target.publish(self.Float64(data=float(value)))
 
+    def close(self):
+        """Close the row files (the rows stay readable)."""
+        self.states.close()
+        self.truths.close()
 
-def build_trace(states, truths, period, lockstep, t0=0.0):
+
+# Trace field -> (topic, field) it is taken from; u_applied is matched separately (see
+# build_trace).
+_TRACE_SOURCES = {
+    't': ('state', 't'), 'f_d': ('state', 'f_d'), 'f': ('state', 'f'), 'v_est': ('state', 'v'),
+    'u_cmd': ('state', 'u'), 'v_x_raw': ('state', 'v_x_raw'), 'v_x': ('state', 'v_x'),
+    'V_RE': ('state', 'V_RE'), 'V_D': ('state', 'V_D'), 'limited': ('state', 'limited'),
+    'p_h': ('truth', 'head_pressure'), 'p_r': ('truth', 'rod_pressure'),
+    'position': ('truth', 'position'), 'velocity': ('truth', 'velocity'),
+    'hydraulic_force': ('truth', 'hydraulic_force'), 'contact_force': ('truth', 'contact_force'),
+    'in_contact': ('truth', 'in_contact'), 'at_relief': ('truth', 'at_relief'),
+    'active': ('state', 'active'),
+}
+# States matched per pass of build_trace (bounds its working memory).
+TRACE_CHUNK = 65536
+
+
+def build_trace(states, truths, period, lockstep, t0=0.0, directory=None):
     """
     Return a :class:`simulation.Trace` from recorded ``~/state`` and ``~/truth`` rows.
 
-    Lockstep: rows are matched by step index (state t = k T; the truth published with step
-    k + 1 carries the command applied over [t_k, t_k+1)). Real time: each state takes the last
-    truth received before it, and t is relative to ``t0`` (node-clock seconds).
+    ``states`` and ``truths`` are ``(n, 1 + fields)`` arrays (an arrival sequence number, then
+    the message; :meth:`RowFile.rows`) or lists of ``(seq, wall, fields)``. Lockstep: rows are
+    matched by step index (state t = k T; the truth published with step k + 1 carries the
+    command applied over [t_k, t_k+1)). Real time: each state takes the last truth received
+    before it, and t is relative to ``t0`` (node-clock seconds). The states are matched
+    ``TRACE_CHUNK`` at a time; with ``directory`` the trace is written there and memory-mapped,
+    so memory stays bounded however long the run.
     """
     import numpy as np
     from hydro_force_control.sim.simulation import Trace
-    si = {n: i for i, n in enumerate(STATE_FIELDS)}
-    ti = {n: i for i, n in enumerate(TRUTH_FIELDS)}
-    by_step = {}
-    if lockstep:
-        for _, _, row in truths:
-            by_step[int(round(row[ti['t']] / period))] = row
-    rows = []
-    j = -1
-    for seq, _, s in states:
-        if lockstep:
-            k = int(round(s[si['t']] / period))
-            tr, nxt = by_step.get(k), by_step.get(k + 1)
-            if tr is None:
-                continue
-            u_applied = nxt[ti['u_applied']] if nxt is not None else math.nan
-            t = s[si['t']]
-        else:
-            while j + 1 < len(truths) and truths[j + 1][0] < seq:
-                j += 1
-            if j < 0:
-                continue
-            tr = truths[j][2]
-            u_applied = tr[ti['u_applied']]
-            t = s[si['t']] - t0
-        rows.append((t, s[si['f_d']], s[si['f']], s[si['v']], s[si['u']], u_applied,
-                     s[si['v_x_raw']], s[si['v_x']], s[si['V_RE']], s[si['V_D']],
-                     s[si['limited']], tr[ti['head_pressure']], tr[ti['rod_pressure']],
-                     tr[ti['position']], tr[ti['velocity']], tr[ti['hydraulic_force']],
-                     tr[ti['contact_force']], tr[ti['in_contact']], tr[ti['at_relief']],
-                     s[si['active']]))
+    states, truths = _row_array(states, STATE_FIELDS), _row_array(truths, TRUTH_FIELDS)
+    si = {n: 1 + i for i, n in enumerate(STATE_FIELDS)}
+    ti = {n: 1 + i for i, n in enumerate(TRUTH_FIELDS)}
     names = [f.name for f in fields(Trace)]
-    data = np.array(rows, dtype=float).reshape(-1, len(names))
+    missing = set(names) - set(_TRACE_SOURCES) - {'u_applied'}
+    if missing:
+        raise BringupError(f'no source for the trace field(s) {sorted(missing)}')
+    if lockstep:
+        steps = np.rint(truths[:, ti['t']] / period)
+        ok = np.isfinite(steps) & (steps >= 0)
+        last = int(steps[ok].max()) if ok.any() else -1
+        # Row of the last truth received for each step (-1: none), one spare slot for k + 1.
+        by_step = np.full(last + 2, -1, dtype=np.int64)
+        np.maximum.at(by_step, steps[ok].astype(np.int64), np.flatnonzero(ok))
+    out = _TraceWriter(len(names), directory)
+    for lo in range(0, len(states), TRACE_CHUNK):
+        s = np.asarray(states[lo:lo + TRACE_CHUNK])
+        if lockstep:
+            k = np.rint(s[:, si['t']] / period)
+            k = np.where(np.isfinite(k) & (k >= 0) & (k <= last), k, -1).astype(np.int64)
+            keep = k >= 0
+            keep[keep] = by_step[k[keep]] >= 0
+            s, k = s[keep], k[keep]
+            tr = np.asarray(truths[by_step[k]])
+            nxt = by_step[k + 1]
+            u_applied = np.full(len(k), math.nan)
+            has_next = nxt >= 0
+            u_applied[has_next] = np.asarray(truths[nxt[has_next], ti['u_applied']])
+            t = s[:, si['t']]
+        else:
+            j = np.searchsorted(truths[:, 0], s[:, 0], side='left') - 1
+            keep = j >= 0
+            s, j = s[keep], j[keep]
+            tr = np.asarray(truths[j])
+            u_applied = tr[:, ti['u_applied']]
+            t = s[:, si['t']] - t0
+        columns = []
+        for name in names:
+            if name == 't':
+                columns.append(t)
+            elif name == 'u_applied':
+                columns.append(u_applied)
+            else:
+                topic, field = _TRACE_SOURCES[name]
+                columns.append(s[:, si[field]] if topic == 'state' else tr[:, ti[field]])
+        out.append(np.column_stack(columns) if len(t) else np.empty((0, len(names))))
+    data = out.finish()
     arrays = {n: data[:, i] for i, n in enumerate(names)}
     for n in ('in_contact', 'at_relief', 'active'):
         arrays[n] = arrays[n].astype(bool)
     arrays['limited'] = arrays['limited'].astype(np.int8)
     return Trace(**arrays)
+
+
+def _row_array(rows, names):
+    """Return recorded rows as an ``(n, 1 + len(names))`` array (lists are converted)."""
+    import numpy as np
+    if isinstance(rows, np.ndarray):
+        return rows
+    return np.array([(seq, *data) for seq, _, data in rows],
+                    dtype=float).reshape(-1, 1 + len(names))
+
+
+class _TraceWriter:
+    """Trace rows collected in memory, or appended to a file and memory-mapped at the end."""
+
+    def __init__(self, width, directory):
+        self.width = width
+        self._file = RowFile(Path(directory) / 'trace.f64', width) if directory else None
+        self._parts = []
+
+    def append(self, block):
+        """Add an ``(n, width)`` block of rows."""
+        if self._file is None:
+            self._parts.append(block)
+        else:
+            self._file.extend(block)
+
+    def finish(self):
+        """Return all rows as an ``(n, width)`` array."""
+        import numpy as np
+        if self._file is None:
+            return np.concatenate(self._parts) if self._parts else np.empty((0, self.width))
+        self._file.close()
+        return self._file.rows()
 
 
 def run(arguments, scenario=None, duration=None, target=None, lockstep=False, log_dir=None,
@@ -246,10 +389,11 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
     defaults to the scenario's. ``target`` (N) is published once per 0.1 s when no scenario
     profile is given. ``record``: a bag directory to record the run into (exit code under
     ``bag_record``).
+
+    The controller state and the plant truth go to files in a temporary directory as they
+    arrive (:class:`Recorder`), and the trace is built from them in chunks and memory-mapped
+    (:func:`build_trace`), so the memory of a run does not grow with its length.
     """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     if lockstep and scenario is None:
         raise BringupError('--lockstep needs --scenario (the target must be a function of time)')
     if scenario is not None and scenario.command is not None:
@@ -260,17 +404,32 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
         scenario = replace(scenario, duration=float(duration))
     arguments = dict(arguments)
     arguments['lockstep'] = 'true' if lockstep else arguments.get('lockstep', 'false')
+    # Params files of the scenario, and the run's rows as they arrive (see Recorder).
     tmp = tempfile.TemporaryDirectory(prefix='hfc_bringup_')
+    try:
+        return _run_in(tmp.name, arguments, scenario, duration, target, lockstep, log_dir,
+                       startup_timeout, progress, record)
+    finally:
+        # The returned trace is memory-mapped from this directory: an unlinked file stays
+        # readable while it is mapped.
+        tmp.cleanup()
+
+
+def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
+            startup_timeout, progress, record):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
     extra = None
     if scenario is not None:
         arguments['deadtime'] = repr(float(scenario.deadtime))
         arguments.setdefault('environment', scenario.plant.environment)
         arguments['environment'] = scenario.plant.environment
-        extra = scenario_params_files(scenario, tmp.name, lockstep)
+        extra = scenario_params_files(scenario, directory, lockstep)
     context = Context()
     rclpy.init(context=context, args=[])
     executor = SingleThreadedExecutor(context=context)
-    recorder = Recorder(context)
+    recorder = Recorder(context, directory)
     executor.add_node(recorder.node)
     bag = None
     if record is not None:
@@ -279,8 +438,8 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
         except Exception:
             executor.remove_node(recorder.node)
             recorder.node.destroy_node()
+            recorder.close()
             rclpy.try_shutdown(context=context)
-            tmp.cleanup()
             raise
     procs = start_nodes(arguments, extra, log_dir)
     period = scenario.controller.period if scenario is not None else 0.01
@@ -301,14 +460,14 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
                 if time.monotonic() > deadline:
                     raise BringupError('the nodes did not come up for lockstep')
             recorder.start_client.call_async(recorder.Trigger.Request())
-        while not recorder.states:
+        while recorder.first_state is None:
             executor.spin_once(timeout_sec=0.05)
             dead = [n for n, p in procs.items() if p.poll() is not None]
             if dead:
                 raise BringupError(f'node(s) exited during startup: {", ".join(dead)}')
             if time.monotonic() > deadline:
                 raise BringupError(f'no controller state within {startup_timeout} s')
-        t0 = recorder.states[0][2][0]
+        t0 = recorder.first_state[0]
         wall0 = time.monotonic()
         steps = int(round(duration / period)) if math.isfinite(duration) else None
         last_pub = -math.inf
@@ -316,7 +475,7 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
             executor.spin_once(timeout_sec=0.01)
             now_wall = time.monotonic()
             if lockstep:
-                if len(recorder.states) >= steps and len(recorder.truths) > steps:
+                if recorder.states.count >= steps and recorder.truths.count > steps:
                     break
                 if now_wall - wall0 > max(60.0, duration * 2.0):
                     raise BringupError('lockstep run stalled')
@@ -343,8 +502,9 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
         recorder.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=context)
-        tmp.cleanup()
-    trace = build_trace(recorder.states, recorder.truths, period, lockstep, t0)
+        recorder.close()
+    trace = build_trace(recorder.states.rows(), recorder.truths.rows(), period, lockstep, t0,
+                        directory=directory)
     metrics = None
     if scenario is not None:
         if lockstep:
@@ -355,6 +515,7 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
         except ValueError as e:     # e.g. a run too short for a plateau's steady window
             metrics = {'error': f'metrics not computed: {e}'}
     run.wall_time = time.monotonic() - wall0
+    run.malformed = recorder.malformed
     return trace, metrics, codes
 
 
@@ -408,6 +569,8 @@ def main(argv=None):
         trace.to_csv(args.trace_out)
     summary = {'samples': len(trace), 'wall_time_s': round(run.wall_time, 3),
                'exit_codes': codes}
+    if run.malformed:
+        summary['malformed_messages_dropped'] = run.malformed
     if len(trace):
         summary['final_force_n'] = float(trace.f[-1])
         summary['final_target_n'] = float(trace.f_d[-1])
