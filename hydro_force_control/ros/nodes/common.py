@@ -323,6 +323,10 @@ def run(node_class, args=None, name=None):
     invalid: every key of the node's params-file blocks and every ``-p`` override must be one of
     the node's parameters (``parameters.NODE_SPECS[name]``) with the declared type
     (:mod:`hydro_force_control.ros.paramcheck`), checked before ``rclpy.init``.
+
+    This is a node process's main loop: called from the main thread it owns SIGINT and SIGTERM
+    and leaves them ignored when it returns (the process is exiting, see
+    :func:`.signals.ignore`).
     """
     main_thread = threading.current_thread() is threading.main_thread()
     if main_thread:
