@@ -158,6 +158,18 @@ RELAY_WIRING = [
            'after a change; 0 forwards at once)', 's', 0.0, 10.0),
     wiring('max_queue_length', 10000, 'Most commands waiting; overflow drops the oldest', '',
            1, 10 ** 7, read_only=True),
+    # Silence: 5 controller periods, far beyond the controller's loop jitter (p99 < 1 ms), short
+    # enough that a held command moves the force little (docs/safety.md).
+    wiring('input_timeout', 0.05, 'Real time: no command queued for this long and none waiting '
+           '-> publish 0.0 once (valve closed) and ERROR on /diagnostics', 's', 0.0, 10.0,
+           lo_open=True),
+    wiring('late_tolerance', 0.002, 'Real time, system clock: a command that cannot be released '
+           'within this of its deadtime is dropped (counted), never released late', 's', 0.0,
+           1.0, lo_open=True),
+    # Depth = flood rate x executor stall it absorbs (docs/safety.md: capacity).
+    wiring('subscription_depth', 1000, 'KEEP_LAST depth of the valve_command subscription '
+           '(commands waiting for the executor; overwritten ones are counted)', '', 1, 10 ** 6,
+           read_only=True),
     wiring('lockstep', False, 'Lockstep: delay by exactly deadtime / period samples and '
            'forward one command per command received', read_only=True),
     wiring('period', _CONTROLLER_DEFAULTS.period, 'Sample period of the commands in lockstep '

@@ -19,6 +19,8 @@ class Rig:
 
     def __init__(self, ros, **overrides):
         self.ros = ros
+        # The silence zero is tested on its own; elsewhere it would append a 0.0 to every run.
+        overrides.setdefault('input_timeout', 10.0)
         self.relay = ros.add(DeadtimeRelayNode(context=ros.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()]))
         self.io = ros.node('relay_test_io')
@@ -45,7 +47,7 @@ def test_release_is_time_driven_and_matches_the_deadtime(ros):
     rig = Rig(ros, deadtime=0.2)
     sent = {}
     for i in range(1, 6):
-        sent[float(i)] = rig.send(float(i))
+        sent[i / 10] = rig.send(i / 10)
         ros.spin_for(0.02)
     # No further arrivals: every value must still come out, driven by the relay's timers.
     assert ros.spin_until(lambda: len(rig.out) >= 6, 2.0)
@@ -58,25 +60,25 @@ def test_release_is_time_driven_and_matches_the_deadtime(ros):
 
 def test_zero_deadtime_forwards_immediately(ros):
     rig = Rig(ros, deadtime=0.0)
-    t0 = rig.send(3.0)
+    t0 = rig.send(0.3)
     assert ros.spin_until(lambda: rig.out, 2.0)
-    assert rig.out == [(rig.out[0][0], 3.0)] and rig.out[0][0] - t0 < 0.05
+    assert rig.out == [(rig.out[0][0], 0.3)] and rig.out[0][0] - t0 < 0.05
 
 
 def test_deadtime_change_applies_to_commands_received_after_it(ros):
     rig = Rig(ros, deadtime=0.3)
-    t_old = rig.send(1.0)
+    t_old = rig.send(0.1)
     ros.spin_for(0.03)
     assert rig.relay.set_parameters([Parameter('deadtime', value=0.1)])[0].successful
     ros.spin_for(0.02)
-    t_new = rig.send(2.0)
-    assert ros.spin_until(lambda: len(rig.out) >= 2 and rig.out[-1][1] == 2.0, 2.0)
-    t2 = next(t for t, v in rig.out if v == 2.0)
+    t_new = rig.send(0.2)
+    assert ros.spin_until(lambda: len(rig.out) >= 2 and rig.out[-1][1] == 0.2, 2.0)
+    t2 = next(t for t, v in rig.out if v == 0.2)
     assert t2 - t_new == pytest.approx(0.1, abs=0.015)
     # The older command (0.3 s) is due after the newer one: it is superseded, never applied
     # after a newer command.
     ros.spin_for(0.3 - (time.monotonic() - t_old) + 0.05)
-    assert [v for _, v in rig.out] == [0.0, 2.0]
+    assert [v for _, v in rig.out] == [0.0, 0.2]
     assert rig.relay.queue.superseded == 1
 
 
@@ -91,37 +93,37 @@ def test_time_jumping_backwards_clears_the_queue(ros):
     rig = Rig(ros, deadtime=1.0, use_sim_time=True)
     rig.set_clock(10.0)
     assert ros.spin_until(lambda: rig.relay.get_clock().now().nanoseconds == 10 ** 10, 2.0)
-    rig.send(5.0)
+    rig.send(0.5)
     assert ros.spin_until(lambda: len(rig.relay.queue) == 1, 2.0)
     rig.set_clock(4.0)      # a bag restarted
     assert ros.spin_until(lambda: rig.relay.get_clock().now().nanoseconds == 4 * 10 ** 9, 2.0)
-    rig.send(6.0)
+    rig.send(0.6)
     assert ros.spin_until(lambda: rig.relay.received == 2, 2.0)
     assert len(rig.relay.queue) == 1                      # only the command after the jump
     rig.set_clock(5.5)
-    assert ros.spin_until(lambda: rig.out and rig.out[-1][1] == 6.0, 2.0)
-    assert 5.0 not in [v for _, v in rig.out]
+    assert ros.spin_until(lambda: rig.out and rig.out[-1][1] == 0.6, 2.0)
+    assert 0.5 not in [v for _, v in rig.out]
 
 
 def test_sim_time_release_follows_the_clock_not_the_wall(ros):
     rig = Rig(ros, deadtime=0.5, use_sim_time=True)
     rig.set_clock(1.0)
     assert ros.spin_until(lambda: rig.relay.get_clock().now().nanoseconds == 10 ** 9, 2.0)
-    rig.send(7.0)
+    rig.send(0.7)
     assert ros.spin_until(lambda: rig.relay.received == 1, 2.0)
     ros.spin_for(0.7)       # wall time passes, sim time stands still
     assert [v for _, v in rig.out] == [0.0]
     rig.set_clock(1.5)
     assert ros.spin_until(lambda: len(rig.out) == 2, 2.0)
-    assert rig.out[-1][1] == 7.0 and rig.relay.queue.last_delay == pytest.approx(0.5, abs=1e-9)
+    assert rig.out[-1][1] == 0.7 and rig.relay.queue.last_delay == pytest.approx(0.5, abs=1e-9)
 
 
 def test_lockstep_delays_by_exactly_deadtime_over_period_samples(ros):
     rig = Rig(ros, deadtime=0.03, period=0.01, lockstep=True)
     for i in range(1, 8):
-        rig.send(float(i))
+        rig.send(i / 10)
         assert ros.spin_until(lambda: len(rig.out) == i, 2.0)
-    assert [v for _, v in rig.out] == [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0]
+    assert [v for _, v in rig.out] == [0.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.4]
 
 
 def test_lockstep_refuses_a_deadtime_that_is_not_whole_periods(ros):
@@ -131,14 +133,17 @@ def test_lockstep_refuses_a_deadtime_that_is_not_whole_periods(ros):
 
 
 def test_one_release_timer_serves_every_queued_command(ros):
-    rig = Rig(ros, deadtime=0.1)
+    rig = Rig(ros, deadtime=0.1, input_timeout=0.3)
     timers = len(list(rig.relay.timers))
     sent = {}
     for i in range(1, 11):
-        sent[float(i)] = rig.send(float(i))
+        sent[i / 10] = rig.send(i / 10)
         ros.spin_for(0.01)
         assert len(list(rig.relay.timers)) == timers      # no timer created per command
     assert ros.spin_until(lambda: len(rig.out) >= 11, 2.0)
-    for t_out, value in rig.out[1:]:
+    for t_out, value in rig.out[1:11]:
         assert t_out - sent[value] == pytest.approx(0.1, abs=0.015)
+    # The same timer then serves the silence deadline; after the silence zero it is idle.
+    assert ros.spin_until(lambda: len(rig.out) == 12, 2.0)
+    assert rig.out[-1][1] == 0.0 and len(list(rig.relay.timers)) == timers
     assert rig.relay.release_timer.is_canceled()            # idle when nothing is queued

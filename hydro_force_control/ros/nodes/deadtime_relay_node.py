@@ -1,30 +1,53 @@
 """
 Deadtime relay node: ``valve_command`` -> ``valve_command_delayed`` delayed by ``deadtime``.
 
-Real time: every received command is queued in a :class:`TimedDelayQueue` with its node-clock
-receive time, and a one-shot timer on the node clock (so sim time is honoured) releases it
-``deadtime`` later: release is time-driven, never triggered by the next arrival. Until the first
-delayed command is due the output is 0.0 (valve closed), published once when the first command
-arrives. The queue is bounded; time running backwards clears it; a ``deadtime`` change applies
-to commands received after it; ``deadtime = 0`` forwards in the subscription callback.
+Real time: every received command is queued in a :class:`TimedDelayQueue` with its reception
+time (the DDS reception timestamp when the node clock is the system clock, so time spent waiting
+in the subscription queue counts; the node-clock time of the callback under sim time), and a
+one-shot timer on the node clock (so sim time is honoured) releases it ``deadtime`` later:
+release is time-driven, never triggered by the next arrival. Until the first delayed command is
+due the output is 0.0 (valve closed), published once when the first command arrives. The queue
+is bounded; time running backwards clears it; a ``deadtime`` change applies to commands received
+after it; ``deadtime = 0`` forwards in the subscription callback.
+
+Fail closed and truthful (real time):
+
+* never late: a command that cannot be released within ``late_tolerance`` of its due time is
+  dropped and counted (``dropped_late``), the oldest first (system clock only; under sim time
+  the clock advances in steps and the timer fires at the first step past the due time);
+* silent input: when no command has been queued for ``input_timeout`` and none is waiting, 0.0
+  is published once (valve closed, ERROR on ``/diagnostics``, one log line); the next command
+  clears it (one log line);
+* commands outside [-1, 1] are clamped (``clamped_commands``), non-finite ones dropped;
+* every loss is counted: ``received`` (taken from the subscription), ``lost_before_receipt``
+  (gaps in the publishers' DDS sequence numbers: overwritten in a full subscription queue),
+  ``dropped_late``, ``dropped_overflow``, ``dropped_non_finite``, ``superseded``; ``received =
+  released + dropped_* + superseded + queue_length``. Any loss in a diagnostics period makes
+  the report a WARN naming the counts.
+
 Lockstep: exactly ``deadtime / period`` samples of delay (:class:`DelayLine`), one command out
-per command in, which is what keeps a lockstep run identical to ``simulate()``.
-Reports the measured delay (``~/measured_delay``, std_msgs/Float64 per release) and the queue on
+per command in, which is what keeps a lockstep run identical to ``simulate()`` (no silence zero:
+the plant's ``lockstep_timeout`` governs). Reports the measured delay (``~/measured_delay``,
+std_msgs/Float64, the delay of the newest command of each release) and the counts on
 ``/diagnostics``.
 """
 
-import heapq
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
-from hydro_force_control.deadtime import delay_samples, DelayLine, TimedDelayQueue
-from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, finite, OK,
-                                              ParameterGlue, qos, QosWatch, run, seconds, WARN)
+from hydro_force_control.deadtime import (clamp_command, delay_samples, DelayLine,
+                                          SequenceGaps, TimedDelayQueue)
+from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, ERROR,
+                                                  finite, OK, ParameterGlue, qos, QosWatch, run,
+                                                  seconds, WARN)
 from hydro_force_control.ros.parameters import relay_specs
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
 DIAGNOSTIC_NAME = 'hydro_force_control: deadtime_relay'
+# Counters whose increase within a diagnostics period makes the report a WARN.
+_LOSSES = ('lost_before_receipt', 'dropped_late', 'dropped_overflow', 'dropped_non_finite',
+           'clamped_commands')
 
 
 def build_config(values):
@@ -42,24 +65,39 @@ class DeadtimeRelayNode(Node):
         self.glue = ParameterGlue(self, relay_specs(), build_config)
         cfg = self.glue.config
         self.lockstep = cfg['lockstep']
+        self.input_timeout = cfg['input_timeout']
+        self.late_tolerance = cfg['late_tolerance']
         self.queue = TimedDelayQueue(cfg['deadtime'], max_length=cfg['max_queue_length'])
         self.line = None
         if self.lockstep:
             self.line = DelayLine(delay_samples(cfg['deadtime'], cfg['period']))
-        # Release times still to come (a heap; superseded or dropped entries only cause a
-        # wake-up that releases nothing). One timer, re-armed for the earliest of them.
-        self._due = []
+        self.gaps = SequenceGaps()
+        # The one release timer is armed for the earliest of: the due time of the oldest queued
+        # command, the silence deadline. It may fire early (it is only ever moved earlier, so a
+        # later deadline costs one extra wake-up, never a re-arm per command).
         self._armed_for = None
         self._last_now = -math.inf
         self._started = False
+        self._last_input = None        # node time the last command was queued
+        self._received_at_last_input = 0
+        self._silent = False           # the silence zero has been published
         self.received = 0
         self.released = 0
+        self.zeros_published = 0
         self.dropped_invalid = 0
-        self.delays = []
+        self.clamped = 0
+        self._reported = dict.fromkeys(_LOSSES + ('received', 'released'), 0)
         self.pub = self.create_publisher(Float64, 'valve_command_delayed', qos('command'))
         self.pub_delay = self.create_publisher(Float64, '~/measured_delay', qos('state'))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(Float64, 'valve_command', self._on_command, qos('command'))
+        # Deep KEEP_LAST subscription queue: a flood waits here (the reception timestamp keeps
+        # its true age) instead of overwriting samples while the executor is busy; reliable
+        # KEEP_ALL would instead block the controller's publish. See docs/safety.md.
+        command_qos = qos('command')
+        command_qos.depth = cfg['subscription_depth']
+        self.sub = self.create_subscription(Float64, 'valve_command', self._on_command,
+                                            command_qos)
+        self.input_topic = self.sub.topic_name
         self._out_msg = Float64()
         self._delay_msg = Float64()
         self.release_timer = self.create_timer(1.0, self._on_timer, autostart=False)
@@ -73,81 +111,168 @@ class DeadtimeRelayNode(Node):
             # Sim time restarted: queued release times belong to the old timeline.
             self._disarm()
             self.queue.clear()
+            if self._last_input is not None:
+                self._last_input = now
             self.get_logger().warning('time jumped backwards: delay queue cleared')
         self._last_now = now
         return now
+
+    def _system_clock(self):
+        # Late drops need a clock that advances continuously: under sim time it advances in
+        # /clock steps and the timer fires at the first step past a due time.
+        system = not self.get_clock().ros_time_is_active
+        self.queue.late_tolerance = self.late_tolerance if system else math.inf
+        return system
 
     def _apply_pending(self):
         cfg = self.glue.take_pending()
         if cfg is not None:
             self.queue.set_deadtime(cfg['deadtime'])
+            self.late_tolerance = cfg['late_tolerance']
+            self.input_timeout = cfg['input_timeout']
             if self.lockstep:
                 self.line = DelayLine(delay_samples(cfg['deadtime'], cfg['period']))
 
-    def _on_command(self, msg):
-        if not finite(msg.data):
+    # ------------------------------------------------------------------ input
+    def _on_command(self, msg, info):
+        self.received += 1
+        sequence = info.get('publication_sequence_number')
+        if sequence:
+            lost = self.gaps.observe(sequence)
+            if lost:
+                self.get_logger().warning(
+                    f'{self.gaps.lost} command(s) on {self.input_topic} lost before the relay '
+                    'took them (subscription queue overwritten: flood beyond capacity)',
+                    throttle_duration_sec=1.0)
+        value = msg.data
+        if not finite(value):
             self.dropped_invalid += 1
             return
+        value, clamped = clamp_command(value)
+        if clamped:
+            self.clamped += 1
+            self.get_logger().warning(
+                f'valve command {msg.data!r} outside [-1, 1] clamped to {value} '
+                f'({self.clamped} so far)', throttle_duration_sec=1.0)
         self._apply_pending()
-        self.received += 1
         if self.lockstep:
-            self._publish(self.line.push(msg.data))
+            self._publish(self.line.push(value))
+            self.released += 1
             return
         now = self._now()
-        if not self._started and self.queue.deadtime > 0.0:
-            self._publish(self.queue.initial)
-        self._started = True
-        if self.queue.push(now, msg.data):
-            self._release()
-            return
-        heapq.heappush(self._due, now + self.queue.deadtime)
+        received = now
+        if self._system_clock():
+            # The DDS reception time is on the system clock, as the node clock is here.
+            stamp = info.get('received_timestamp') or 0
+            if 0 < stamp * 1e-9 <= now:
+                received = stamp * 1e-9
+        if not self._started:
+            if self.queue.deadtime > 0.0:
+                self._publish(self.queue.initial)
+                self.zeros_published += 1
+            self._started = True
+            self._last_input = now
+        late = self.queue.dropped_late
+        due_now = self.queue.push(now, value, received)
+        if self.queue.dropped_late != late:
+            self._warn_late()      # not queued: the silence deadline does not move
+        else:
+            self._last_input = now
+            self._received_at_last_input = self.received
+            if self._silent:
+                self._silent = False
+                self.get_logger().info(f'valve commands on {self.input_topic} resumed: relaying')
+                self._publish_diagnostics()
+            if due_now:
+                self._release(now)
         self._arm()
 
+    def _warn_late(self):
+        q = self.queue
+        self.get_logger().warning(
+            f'{q.dropped_late} command(s) dropped: they could not be released within '
+            f'{q.late_tolerance * 1e3:g} ms of their deadtime (relay beyond capacity)',
+            throttle_duration_sec=1.0)
+
+    # ------------------------------------------------------------------ release timer
     def _arm(self):
-        # The release timer fires at exactly the earliest release time on the node clock (sim
-        # time honoured), not up to a polling period late; creating no timer per command keeps
-        # the executor's wait set small and never wakes it for bookkeeping.
-        if not self._due:
+        # The timer fires at exactly the earliest release time on the node clock (sim time
+        # honoured), not up to a polling period late; creating no timer per command keeps the
+        # executor's wait set small and never wakes it for bookkeeping.
+        target = self.queue.next_due()
+        if target is None and self._started and not self._silent:
+            target = self._last_input + self.input_timeout
+        if target is None:
             self._disarm()
             return
-        due = self._due[0]
-        if due == self._armed_for:
+        if self._armed_for is not None and self._armed_for <= target:
             return
-        self._armed_for = due
-        period_ns = max(1, math.ceil((due - seconds(self.get_clock().now())) * 1e9))
+        self._armed_for = target
+        period_ns = max(1, math.ceil((target - seconds(self.get_clock().now())) * 1e9))
         self.release_timer.timer_period_ns = period_ns
         self.release_timer.reset()
 
     def _disarm(self):
-        self._due.clear()
         self._armed_for = None
         self.release_timer.cancel()
 
     def _on_timer(self):
         self._armed_for = None
-        self._release()
-        now = self._last_now
-        due = self._due
-        while due and due[0] <= now:
-            heapq.heappop(due)
-        if due:
-            self._arm()
-        else:
+        if self.lockstep:
             self.release_timer.cancel()
-
-    def _release(self):
+            return
+        self._apply_pending()
+        self._system_clock()
         now = self._now()
-        for value in self.queue.release(now):
+        self._release(now)
+        self._check_silence(now)
+        self._arm()
+
+    def _release(self, now):
+        late = self.queue.dropped_late
+        values = self.queue.release(now)
+        if self.queue.dropped_late != late:
+            self._warn_late()
+        if not values:
+            return
+        for value in values:
             self._publish(value)
-            delay = self.queue.last_delay
-            self.delays.append(delay)
-            self._delay_msg.data = float(delay)
-            self.pub_delay.publish(self._delay_msg)
+        self.released += len(values)
+        self._delay_msg.data = float(self.queue.last_delay)
+        self.pub_delay.publish(self._delay_msg)
+
+    def _check_silence(self, now):
+        if (self._silent or not self._started or len(self.queue)
+                or now - self._last_input < self.input_timeout):
+            return
+        self._silent = True
+        self._publish(0.0)
+        self.zeros_published += 1
+        self.get_logger().error(self._silence_message(now))
+        self._publish_diagnostics()
+
+    def _silence_message(self, now):
+        age = now - self._last_input
+        dropped = self.received - self._received_at_last_input
+        if dropped:
+            return (f'no valve command from {self.input_topic} could be relayed for {age:.2f} s '
+                    f'({dropped} received and dropped): published 0.0 (valve closed)')
+        return f'no valve command on {self.input_topic} for {age:.2f} s: published 0.0 ' \
+               '(valve closed)'
 
     def _publish(self, value):
-        self.released += 1
         self._out_msg.data = float(value)
         self.pub.publish(self._out_msg)
+
+    # ------------------------------------------------------------------ diagnostics
+    def counts(self):
+        """Return the relay's counters (every command received is in exactly one of them)."""
+        q = self.queue
+        return {'received': self.received, 'released': self.released,
+                'queue_length': len(q), 'lost_before_receipt': self.gaps.lost,
+                'dropped_late': q.dropped_late, 'dropped_overflow': q.dropped,
+                'dropped_non_finite': self.dropped_invalid, 'superseded': q.superseded,
+                'clamped_commands': self.clamped}
 
     def _on_diagnostics_timer(self):
         self.qos_watch.check()
@@ -155,20 +280,29 @@ class DeadtimeRelayNode(Node):
 
     def _publish_diagnostics(self):
         self._apply_pending()
-        delays, self.delays = self.delays, []
-        deadtime = self.queue.deadtime
-        values = {'deadtime_s': deadtime, 'queue_length': len(self.queue),
-                  'received': self.received, 'released': self.released,
-                  'dropped_overflow': self.queue.dropped, 'superseded': self.queue.superseded,
-                  'dropped_non_finite': self.dropped_invalid,
-                  'last_delay_s': self.queue.last_delay, 'mode':
-                  'lockstep' if self.lockstep else 'real time'}
-        level, message = OK, 'relaying'
-        if delays:
-            values['mean_delay_s'] = sum(delays) / len(delays)
-            values['max_delay_error_s'] = max(abs(d - deadtime) for d in delays)
-        if self.queue.dropped:
-            level, message = WARN, 'queue overflowed: oldest commands dropped'
+        q = self.queue
+        counts = self.counts()
+        window = {k: counts[k] - self._reported[k] for k in self._reported}
+        self._reported = {k: counts[k] for k in self._reported}
+        values = {'deadtime_s': q.deadtime, 'mode': 'lockstep' if self.lockstep else 'real time'}
+        values.update(counts)
+        values.update({'zeros_published': self.zeros_published,
+                       'last_delay_s': q.last_delay,
+                       'max_delay_error_s': q.max_delay_error,
+                       'late_tolerance_s': self.late_tolerance if self._system_clock()
+                       else 'none (sim time)',
+                       'input_timeout_s': self.input_timeout,
+                       'period_received': window['received'],
+                       'period_released': window['released']})
+        level, message = OK, 'relaying' if self._started or self.lockstep else \
+            f'waiting for the first command on {self.input_topic}'
+        losses = [f'{window[k]} {k.replace("_", " ")}' for k in _LOSSES if window[k]]
+        if losses:
+            level = WARN
+            message = (f'{window["received"]} received, {window["released"]} released, '
+                       + ', '.join(losses) + ' since the last report')
+        if self._silent:
+            level, message = ERROR, self._silence_message(seconds(self.get_clock().now()))
         self.pub_diag.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message, values))
 
 

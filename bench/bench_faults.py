@@ -1,0 +1,262 @@
+"""
+Fault benchmarks: the relay under a command flood, and the plant's command watchdog.
+
+Run with ``python -m bench faults`` (``make bench`` sets the ROS environment). Real node
+processes over Fast DDS on this machine:
+
+* relay flood (:func:`bench_relay_flood`): for each rate, a fresh ``deadtime_relay`` process
+  (deadtime 0.3 s) is sent ``valve_command`` at that rate for ``FLOOD_SECONDS`` by this process
+  (the controller's QoS, unique values in [-1, 1]); a separate sink process
+  (``python -m bench.bench_faults sink FILE``, reliable, deep history so it never loses a sample)
+  records every ``valve_command_delayed`` with its DDS source timestamp. Printed per rate:
+  sent, what the relay says it received / released / dropped (its ``/diagnostics``), what the
+  sink got, and the delay error of what was released: the relay's own ``max_delay_error_s`` and
+  the true one, release (source) time at the relay minus send time here minus the deadtime;
+* watchdog (:func:`bench_watchdog`): plant + relay + controller in real time, a 200 -> 1500 N
+  step, then ``kill -9`` of the controller (or of the relay) 45 ms (or 350 ms) after it. Printed:
+  the time from the kill to the plant's applied u = 0 (``~/truth`` u_applied), and the contact
+  force change from the moment the commands in flight are spent (the kill plus the deadtime for
+  the controller, the kill for the relay) to 1 s later.
+
+Benchmarks measure and print; they do not assert.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from hydro_force_control.ros.nodegraph import NODES, ros_arguments
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FLOOD_SECONDS = 2.0
+FLOOD_RATES = (500, 1000, 2000, 4000, 8000, 16000)
+DEADTIME = 0.3
+LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+
+
+def _start(name, **parameters):
+    entry = next(e for e in NODES if e.name == name)
+    args = ros_arguments(entry, {})
+    for k, v in parameters.items():
+        args += ['-p', f'{name}:{k}:={v}']
+    return subprocess.Popen([sys.executable, '-m', entry.module] + args, env=os.environ.copy(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+def _stop(proc, sig=signal.SIGINT):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def sink_main(path):
+    """
+    Record every ``valve_command_delayed`` (value, DDS source timestamp ns) until SIGINT.
+
+    The history is deep (KEEP_LAST 10**6), so a sink that falls behind reads late but loses
+    nothing; the source timestamp is the relay's publish time, independent of when we read it.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+    rclpy.init(args=[])
+    node = Node('bench_sink')
+    values, stamps = [], []
+
+    def on(msg, info):
+        values.append(msg.data)
+        stamps.append(info['source_timestamp'])
+    node.create_subscription(Float64, 'valve_command_delayed', on,
+                             QoSProfile(depth=10 ** 6, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        np.save(path, np.array([values, stamps], dtype=float))
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+class _Bench:
+    """The bench's own node: command publisher, /diagnostics and ~/truth listeners."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        self.context = Context()
+        rclpy.init(context=self.context, args=[])
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.node = Node('bench_faults', context=self.context)
+        self.executor.add_node(self.node)
+        self.status = {}
+
+    def close(self):
+        import rclpy
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate, timeout):
+        end = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def watch_diagnostics(self):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        def on(msg):
+            for s in msg.status:
+                level = s.level if isinstance(s.level, int) else ord(s.level)
+                self.status[s.name.rsplit(' ', 1)[-1]] = (
+                    LEVELS.get(level, str(level)), s.message,
+                    {kv.key: kv.value for kv in s.values})
+        return self.node.create_subscription(DiagnosticArray, '/diagnostics', on, 100)
+
+
+def _number(values, key):
+    try:
+        return float(values.get(key, 'nan'))
+    except ValueError:
+        return float('nan')
+
+
+def _flood_once(bench, rate, seconds, deadtime, tmp):
+    from hydro_force_control.ros.nodes.common import qos
+    from std_msgs.msg import Float64
+    relay = _start('deadtime_relay', deadtime=deadtime, diagnostics_period=0.25)
+    path = os.path.join(tmp, f'sink_{rate}.npy')
+    sink = subprocess.Popen([sys.executable, '-m', 'bench.bench_faults', 'sink', path],
+                            env=os.environ.copy(), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    pub = bench.node.create_publisher(Float64, 'valve_command', qos('command'))
+    bench.status.pop('deadtime_relay', None)
+    try:
+        names = lambda: bench.node.get_subscriptions_info_by_topic('valve_command_delayed')  # noqa
+        bench.spin_until(lambda: pub.get_subscription_count() > 0
+                         and any(i.node_name == 'bench_sink' for i in names())
+                         and 'deadtime_relay' in bench.status, 20.0)
+        bench.spin(0.5)
+        n = int(rate * seconds)
+        sent_ns = np.zeros(n + 1, dtype=np.int64)
+        msg = Float64()
+        t0 = time.perf_counter()
+        k = 0
+        next_spin = t0
+        while k < n:
+            now = time.perf_counter()
+            due = min(n, int((now - t0) * rate) + 1)
+            while k < due:
+                k += 1
+                msg.data = k * 1e-6     # unique, in (0, 1]: never clamped, never the initial 0
+                sent_ns[k] = time.time_ns()
+                pub.publish(msg)
+            if now >= next_spin:
+                bench.executor.spin_once(timeout_sec=0.0)
+                next_spin = now + 0.01
+            else:
+                time.sleep(min(0.0005, max(0.0, t0 + k / rate - time.perf_counter())))
+        elapsed = time.perf_counter() - t0
+        # Drain: the relay releases the last commands a deadtime later; wait for its counters
+        # to stop moving (two reports in a row with the same received/released counts).
+        bench.spin(deadtime + 0.5)
+        last = [None]
+
+        def settled():
+            values = bench.status.get('deadtime_relay', (0, '', {}))[2]
+            key = (values.get('received'), values.get('released'), values.get('queue_length'))
+            done = key == last[0] and values.get('queue_length') == '0'
+            last[0] = key
+            return done
+        bench.spin_until(lambda: settled() or bench.spin(0.3), 30.0)
+        level, message, values = bench.status.get('deadtime_relay', (0, '', {}))
+        bench.spin(1.0)                          # the sink reads what it still holds
+    finally:
+        bench.node.destroy_publisher(pub)
+        _stop(sink)
+        _stop(relay)
+    got = np.load(path) if os.path.exists(path) else np.zeros((2, 0))
+    index = np.rint(got[0] * 1e6).astype(np.int64)
+    ok = (index >= 1) & (index <= n)
+    errors = (got[1][ok] - sent_ns[index[ok]]) * 1e-9 - deadtime
+    return {
+        'rate': rate, 'achieved_rate': n / elapsed, 'sent': n,
+        'received': _number(values, 'received'), 'released': _number(values, 'released'),
+        'lost_before_receipt': _number(values, 'lost_before_receipt'),
+        'dropped_late': _number(values, 'dropped_late'),
+        'dropped_overflow': _number(values, 'dropped_overflow'),
+        'sink': int(ok.sum()),
+        'relay_max_delay_error_ms': _number(values, 'max_delay_error_s') * 1e3,
+        'true_max_delay_error_ms': float(np.max(np.abs(errors))) * 1e3 if errors.size else
+        float('nan'),
+        'true_p99_delay_error_ms': float(np.percentile(np.abs(errors), 99)) * 1e3
+        if errors.size else float('nan'),
+        'level': level, 'message': message}
+
+
+def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIME):
+    """Flood a fresh relay at each rate; return one dict of counts and delay errors per rate."""
+    bench = _Bench()
+    sub = bench.watch_diagnostics()
+    rows = []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for rate in rates:
+                rows.append(_flood_once(bench, rate, seconds, deadtime, tmp))
+    finally:
+        bench.node.destroy_subscription(sub)
+        bench.close()
+    return rows
+
+
+def print_flood(rows):
+    """Print the flood table."""
+    print(f'relay flood, deadtime {DEADTIME} s, {FLOOD_SECONDS} s per rate (counts from the '
+          "relay's /diagnostics; sink = what a subscriber got; delay error = release - send - "
+          'deadtime)')
+    print(f'  {"rate/s":>7} {"sent":>6} {"recv":>6} {"lost":>6} {"late":>6} {"ovfl":>5} '
+          f'{"released":>8} {"sink":>6} {"relay max":>9} {"true max":>9} {"true p99":>9}  '
+          'diagnostics')
+    for r in rows:
+        print(f'  {r["achieved_rate"]:7.0f} {r["sent"]:6d} {r["received"]:6.0f} '
+              f'{r["lost_before_receipt"]:6.0f} {r["dropped_late"]:6.0f} '
+              f'{r["dropped_overflow"]:5.0f} {r["released"]:8.0f} {r["sink"]:6d} '
+              f'{r["relay_max_delay_error_ms"]:7.2f}ms {r["true_max_delay_error_ms"]:7.2f}ms '
+              f'{r["true_p99_delay_error_ms"]:7.2f}ms  {r["level"]}: {r["message"]}')
+
+
+def main(argv=None):
+    """Run the fault benchmarks and print their figures."""
+    argv = sys.argv[1:] if argv is None else argv
+    rows = bench_relay_flood()
+    print_flood(rows)
+    print(f'  ({os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f})')
+
+
+if __name__ == '__main__':
+    if sys.argv[1:2] == ['sink']:
+        sys.exit(sink_main(sys.argv[2]))
+    main()
