@@ -182,7 +182,9 @@ def _flood_once(bench, rate, seconds, deadtime, tmp):
         elapsed = time.perf_counter() - t0
         # Drain: the relay releases the last commands a deadtime later; wait for its counters
         # to stop moving (two reports in a row with the same received/released counts).
-        bench.spin(deadtime + 0.5)
+        bench.spin(deadtime)
+        during = bench.status.get('deadtime_relay', ('', '', {}))[:2]
+        bench.spin(0.5)
         last = [None]
 
         def settled():
@@ -193,7 +195,7 @@ def _flood_once(bench, rate, seconds, deadtime, tmp):
             return done
         bench.spin_until(lambda: settled() or bench.spin(0.3), 30.0)
         level, message, values = bench.status.get('deadtime_relay', (0, '', {}))
-        bench.spin(1.0)                          # the sink reads what it still holds
+        bench.spin(3.0)                          # the sink reads what it still holds
     finally:
         bench.node.destroy_publisher(pub)
         _stop(sink)
@@ -214,7 +216,7 @@ def _flood_once(bench, rate, seconds, deadtime, tmp):
         float('nan'),
         'true_p99_delay_error_ms': float(np.percentile(np.abs(errors), 99)) * 1e3
         if errors.size else float('nan'),
-        'level': level, 'message': message}
+        'level': during[0], 'message': during[1]}
 
 
 def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIME):

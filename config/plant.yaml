@@ -5,6 +5,7 @@ plant:
     preset: 'paper_lab'
     environment: 'rubber'
     sensor_rate: 100.0
+    command_timeout: 0.1
     lockstep: false
     lockstep_period: 0.01
     lockstep_timeout: 1.0

@@ -95,7 +95,7 @@ class TimedDelayQueue:
 
     ``released`` counts the values released, ``max_delay_error`` is the largest (release time -
     due time) over every value released since construction, ``last_delay`` the delay of the
-    last one (release time - received).
+    last one (release time - received); see :meth:`release` for ``released_late``.
     """
 
     def __init__(self, deadtime, max_length=10000, initial=0.0, late_tolerance=math.inf):
@@ -112,6 +112,7 @@ class TimedDelayQueue:
         self.output = self.initial
         self.dropped = 0
         self.dropped_late = 0
+        self.released_late = 0
         self.superseded = 0
         self.released = 0
         self.last_delay = math.nan
@@ -164,24 +165,41 @@ class TimedDelayQueue:
         queue.append((due, received, value))
         return due <= now
 
-    def release(self, now):
+    def release(self, now, emit=None, clock=None):
         """
         Return the values due at ``now`` (oldest first) and hold the newest as ``output``.
 
-        Values more than ``late_tolerance`` past their due time are dropped, not returned.
+        Values more than ``late_tolerance`` past their due time are dropped, not returned. With
+        ``emit``, each value is passed to ``emit(value)`` as it is released. With ``clock`` (a
+        callable returning the time on the same clock as ``now``) the lateness is checked
+        against a fresh reading taken just before each value is emitted (values falling due
+        meanwhile are released too), and the delay recorded (``last_delay``,
+        ``max_delay_error``) is read just after ``emit`` returns: an upper bound of the true
+        release time, so a caller preempted inside ``emit`` shows in ``max_delay_error`` and in
+        ``released_late`` (released in time by the check, but ``emit`` returned past the
+        tolerance), not nowhere.
         """
         self._observe(now)
         queue = self._queue
         due = []
         tolerance = self.late_tolerance
-        while queue and queue[0][0] <= now:
+        t = now
+        while queue and queue[0][0] <= t:
             due_time, received, value = queue.popleft()
-            error = now - due_time
-            if error > tolerance:
+            if clock is not None:
+                t = max(t, clock())
+            if t - due_time > tolerance:
                 self.dropped_late += 1
                 continue
             due.append(value)
-            self.last_delay = now - received
+            if emit is not None:
+                emit(value)
+                if clock is not None:
+                    t = max(t, clock())
+            error = t - due_time
+            if error > tolerance:
+                self.released_late += 1
+            self.last_delay = t - received
             if error > self.max_delay_error:
                 self.max_delay_error = error
         if due:

@@ -184,6 +184,12 @@ PLANT_WIRING = [
            '(paper_lab, ideal)', read_only=True),
     wiring('sensor_rate', 100.0, 'Rate of the pressure and joint_states messages in real time',
            'Hz', 0.0, 10000.0, lo_open=True, read_only=True),
+    # The valve amplifier's command watchdog (docs/safety.md): 0.1 s = 10 controller periods,
+    # far above the relay's output gaps under load, fixed for a run like an amplifier's setting.
+    wiring('command_timeout', 0.1, 'Real time: no valve_command_delayed for this long -> the '
+           'applied command becomes 0 (valve closed) and ERROR on /diagnostics until commands '
+           'resume (lockstep: lockstep_timeout governs)', 's', 0.0, 10.0, lo_open=True,
+           read_only=True),
     wiring('lockstep', False, 'Lockstep: publish /clock and advance one period only when the '
            'command for the step has arrived (or lockstep_timeout)', read_only=True),
     wiring('lockstep_period', _CONTROLLER_DEFAULTS.period, 'Step of the plant in lockstep '

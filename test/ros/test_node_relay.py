@@ -19,8 +19,10 @@ class Rig:
 
     def __init__(self, ros, **overrides):
         self.ros = ros
-        # The silence zero is tested on its own; elsewhere it would append a 0.0 to every run.
+        # The silence zero and the late drop are tested on their own; elsewhere the zero would
+        # append a 0.0 to every run and a loaded machine could drop a late command.
         overrides.setdefault('input_timeout', 10.0)
+        overrides.setdefault('late_tolerance', 1.0)
         self.relay = ros.add(DeadtimeRelayNode(context=ros.context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()]))
         self.io = ros.node('relay_test_io')

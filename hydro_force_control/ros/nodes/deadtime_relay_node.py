@@ -33,6 +33,7 @@ std_msgs/Float64, the delay of the newest command of each release) and the count
 """
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.deadtime import (clamp_command, delay_samples, DelayLine,
@@ -47,7 +48,7 @@ from std_msgs.msg import Float64
 DIAGNOSTIC_NAME = 'hydro_force_control: deadtime_relay'
 # Counters whose increase within a diagnostics period makes the report a WARN.
 _LOSSES = ('lost_before_receipt', 'dropped_late', 'dropped_overflow', 'dropped_non_finite',
-           'clamped_commands')
+           'clamped_commands', 'released_late')
 
 
 def build_config(values):
@@ -230,13 +231,14 @@ class DeadtimeRelayNode(Node):
 
     def _release(self, now):
         late = self.queue.dropped_late
-        values = self.queue.release(now)
+        # System clock: each command's lateness is checked against the time just before its
+        # publish (ROS time without sim time is the system clock, time.time()).
+        values = self.queue.release(now, emit=self._publish,
+                                    clock=time.time if self._system_clock() else None)
         if self.queue.dropped_late != late:
             self._warn_late()
         if not values:
             return
-        for value in values:
-            self._publish(value)
         self.released += len(values)
         self._delay_msg.data = float(self.queue.last_delay)
         self.pub_delay.publish(self._delay_msg)
@@ -266,13 +268,19 @@ class DeadtimeRelayNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def counts(self):
-        """Return the relay's counters (every command received is in exactly one of them)."""
+        """
+        Return the relay's counters.
+
+        ``received = released + queue_length + dropped_late + dropped_overflow +
+        dropped_non_finite + superseded``; ``lost_before_receipt`` never reached the relay;
+        ``clamped_commands`` and ``released_late`` are part of ``released``.
+        """
         q = self.queue
         return {'received': self.received, 'released': self.released,
                 'queue_length': len(q), 'lost_before_receipt': self.gaps.lost,
                 'dropped_late': q.dropped_late, 'dropped_overflow': q.dropped,
                 'dropped_non_finite': self.dropped_invalid, 'superseded': q.superseded,
-                'clamped_commands': self.clamped}
+                'clamped_commands': self.clamped, 'released_late': q.released_late}
 
     def _on_diagnostics_timer(self):
         self.qos_watch.check()

@@ -13,6 +13,13 @@ then the sensors stamped t_k; it advances T only when the k-th command has arriv
 ``valve_command_delayed`` (the relay forwards exactly one command per controller cycle, so
 counting messages identifies the step: Float64 has no stamp), or after ``lockstep_timeout``
 with the held command (counted and reported). This is the order of ``simulate()``.
+
+Command watchdog (real time), what a rig's valve amplifier does (docs/safety.md): when no valid
+command has arrived on ``valve_command_delayed`` for ``command_timeout`` (node clock), the
+applied command becomes 0 (spool closes) from that instant (the tick integrating past it splits
+its interval there), ``/diagnostics`` is ERROR naming the topic, one log line; the next command
+is applied again (one log line). Before the first command u = 0. In lockstep the watchdog is
+off: sim time only advances per step, and ``lockstep_timeout`` governs a missing command.
 """
 
 from array import array
@@ -20,12 +27,13 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
-                                              drop_event_handlers, finite, OK, ParameterGlue,
-                                              qos, QosWatch, run, seconds, WARN)
-from hydro_force_control.ros.parameters import (dataclass_from_values, plant_specs, PLANT_WIRING,
-                                            TRUTH_FIELDS)
-from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
+                                                  drop_event_handlers, ERROR, finite, OK,
+                                                  ParameterGlue, qos, QosWatch, run, seconds,
+                                                  WARN)
+from hydro_force_control.ros.parameters import (dataclass_from_values, plant_specs,
+                                                PLANT_WIRING, TRUTH_FIELDS)
 from hydro_force_control.sensing import gauge_to_absolute
+from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
@@ -76,6 +84,10 @@ class PlantNode(Node):
         self._deadline = None
         self._wall_start = None
         self._last_tick = None
+        self.command_timeout = w['command_timeout']
+        self._last_command = None      # node time of the last valid command (real time)
+        self._tripped = False          # the command watchdog has closed the valve
+        self.watchdog_trips = 0
 
         self.pub_head = self.create_publisher(FluidPressure, 'head_pressure',
                                               qos('sensor_publisher'))
@@ -87,6 +99,7 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.sub_cmd = self.create_subscription(Float64, 'valve_command_delayed',
                                                 self._on_command, qos('command'))
+        self.command_topic = self.sub_cmd.topic_name
         # Messages built once and mutated per step (publish serializes at once).
         self._truth_msg = Float64MultiArray()
         self._truth_msg.layout.dim = [MultiArrayDimension(
@@ -121,7 +134,19 @@ class PlantNode(Node):
             return
         self.u = msg.data
         self.commands += 1
-        if self.lockstep and self._started and not self.finished and self.commands >= self.k + 1:
+        if not self.lockstep:
+            now = seconds(self.get_clock().now())
+            if self._tripped:
+                self._tripped = False
+                self.get_logger().info(
+                    f'valve commands on {self.command_topic} resumed after '
+                    f'{now - self._last_command:.2f} s: applying them (watchdog cleared)')
+                self._last_command = now
+                self._publish_diagnostics()
+                return
+            self._last_command = now
+            return
+        if self._started and not self.finished and self.commands >= self.k + 1:
             self._advance_lockstep()
 
     # ------------------------------------------------------------------ real time
@@ -137,8 +162,30 @@ class PlantNode(Node):
                 self._last_tick = now
             return
         self._last_tick = now
-        self.plant.advance(self.u, min(dt, MAX_REAL_TIME_STEP))
+        step = min(dt, MAX_REAL_TIME_STEP)
+        hold = step        # how much of the step the held command still applies for
+        if self._last_command is not None and not self._tripped:
+            if now < self._last_command:        # time went backwards: restart the watch
+                self._last_command = now
+            deadline = self._last_command + self.command_timeout
+            if now > deadline:
+                hold = min(step, max(0.0, deadline - (now - step)))
+        self.plant.advance(self.u, hold)
+        if hold < step:
+            self._trip(now)
+            self.plant.advance(self.u, step - hold)
         self._publish_sensors(self.get_clock().now().to_msg())
+
+    def _watchdog_message(self, now):
+        return (f'no valve command on {self.command_topic} for {now - self._last_command:.2f} s:'
+                ' valve closed (u = 0)')
+
+    def _trip(self, now):
+        self._tripped = True
+        self.watchdog_trips += 1
+        self.u = 0.0
+        self.get_logger().error(self._watchdog_message(now))
+        self._publish_diagnostics()
 
     # ------------------------------------------------------------------ lockstep
     def _peers_ready(self):
@@ -244,12 +291,25 @@ class PlantNode(Node):
         level, message = OK, 'simulating'
         if self.timeouts:
             level, message = WARN, f'lockstep: {self.timeouts} step(s) advanced on timeout'
+        now = seconds(self.get_clock().now())
+        if self.lockstep:
+            watchdog = 'off (lockstep: lockstep_timeout governs)'
+        elif self._last_command is None:
+            watchdog = 'waiting for the first command (u = 0)'
+        else:
+            watchdog = 'tripped: valve closed' if self._tripped else 'ok'
+        if self._tripped:
+            level, message = ERROR, self._watchdog_message(now)
         tr = self.plant.truth()
         values = {'mode': 'lockstep' if self.lockstep else 'real time',
                   'sim_time_s': self.plant.time, 'u_applied': self.u,
                   'commands_received': self.commands, 'lockstep_steps': self.k,
                   'lockstep_timeouts': self.timeouts, 'lockstep_finished': self.finished,
                   'real_time_factor': self.real_time_factor(),
+                  'command_watchdog': watchdog, 'command_timeout_s': self.command_timeout,
+                  'command_age_s': (now - self._last_command if self._last_command is not None
+                                    else float('nan')),
+                  'watchdog_trips': self.watchdog_trips,
                   'contact_force_n': tr.contact_force, 'at_relief': tr.at_relief,
                   'preset': self.get_parameter('preset').value,
                   'environment': self.params.environment}
