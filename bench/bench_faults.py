@@ -250,6 +250,100 @@ def print_flood(rows):
               f'{r["true_p99_delay_error_ms"]:7.2f}ms  {r["level"]}: {r["message"]}')
 
 
+def _settle(bench, target, forces, level, timeout):
+    from std_msgs.msg import Float64
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        target.publish(Float64(data=level))
+        bench.spin(0.1)
+        recent = forces[-50:]
+        if len(recent) == 50 and max(abs(f - level) for f in recent) < 0.05 * level:
+            return True
+    return False
+
+
+def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
+                  input_timeout=None, trace=False):
+    """
+    Kill -9 ``victim`` ``after_step`` s after a 200 -> 1500 N step; return the figures.
+
+    Real time, the three node processes with their params files (deadtime 0.3 s). Returns the
+    time from the kill to the plant's applied u = 0 for good, the contact force when the
+    commands in flight are spent and its largest change in the second after, and (``trace``)
+    the plant's ``~/truth`` rows (publish time - kill, u_applied, contact_force).
+    """
+    from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64, Float64MultiArray
+    u_index, f_index = TRUTH_FIELDS.index('u_applied'), TRUTH_FIELDS.index('contact_force')
+    plant_parameters = {} if command_timeout is None else {'command_timeout': command_timeout}
+    relay_parameters = {} if input_timeout is None else {'input_timeout': input_timeout}
+    procs = {'controller': _start('controller'),
+             'deadtime_relay': _start('deadtime_relay', deadtime=deadtime,
+                                      **relay_parameters),
+             'plant': _start('plant', **plant_parameters)}
+    bench = _Bench()
+    truth, forces = [], []
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    bench.node.create_subscription(Float64MultiArray, 'plant/truth', lambda m, info: truth.append(
+        (info['source_timestamp'] * 1e-9, m.data[u_index], m.data[f_index])), reliable)
+    f_state = STATE_FIELDS.index('f')
+    bench.node.create_subscription(Float64MultiArray, 'controller/state',
+                                   lambda m: forces.append(m.data[f_state]), reliable)
+    target = bench.node.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
+    try:
+        if not bench.spin_until(lambda: len(forces) > 10 and truth, 30.0) \
+                or not _settle(bench, target, forces, 200.0, 30.0):
+            return None
+        target.publish(Float64(data=1500.0))
+        bench.spin(after_step)
+        procs[victim].send_signal(signal.SIGKILL)
+        killed = time.time()
+        procs[victim].wait(timeout=5.0)
+        bench.spin(deadtime + 2.0)
+    finally:
+        for p in procs.values():
+            _stop(p)
+        bench.close()
+    rows = [r for r in truth if r[0] > killed]
+    last_open = max([t for t, u, _ in rows if u != 0.0], default=killed)
+    closed = next((t for t, u, _ in rows if t > last_open), float('nan'))
+    spent = killed + (deadtime if victim == 'controller' else 0.0)
+    f_spent = min((abs(t - spent), f) for t, _, f in rows)[1]
+    window = [f for t, _, f in rows if spent <= t <= spent + 1.0]
+    out = {'victim': victim, 'after_step_s': after_step, 'u_zero_after_kill_s': closed - killed,
+           'force_when_spent_n': f_spent,
+           'force_change_after_spent_n': max(abs(f - f_spent) for f in window),
+           'u_held': next((u for t, u, _ in reversed(rows) if u != 0.0), 0.0)}
+    if trace:
+        out['trace'] = [(t - killed, u, f) for t, u, f in truth if t > killed - 0.5]
+    return out
+
+
+def bench_watchdog(repeat=3):
+    """Return the watchdog figures: controller and relay killed, ``repeat`` runs each."""
+    rows = []
+    for victim, after_step in (('controller', 0.045), ('deadtime_relay', 0.045),
+                               ('deadtime_relay', 0.35)):
+        for _ in range(repeat):
+            r = watchdog_once(victim, after_step)
+            if r is not None:
+                rows.append(r)
+    return rows
+
+
+def print_watchdog(rows):
+    """Print the watchdog table."""
+    print('kill -9 after a 200 -> 1500 N step, real time, deadtime 0.3 s (u = 0: the plant\'s '
+          'applied command, from ~/truth; force: contact force change in the 1 s after the '
+          'commands in flight are spent)')
+    for r in rows:
+        print(f'  {r["victim"]:15s} {r["after_step_s"] * 1e3:4.0f} ms after the step: u = 0 '
+              f'{r["u_zero_after_kill_s"] * 1e3:6.1f} ms after the kill (held u '
+              f'{r["u_held"]:+.4f}), force {r["force_when_spent_n"]:6.0f} N then max change '
+              f'{r["force_change_after_spent_n"]:6.1f} N')
+
+
 def main(argv=None):
     """Run the fault benchmarks and print their figures."""
     argv = sys.argv[1:] if argv is None else argv

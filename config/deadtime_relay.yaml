@@ -3,7 +3,7 @@ deadtime_relay:
   ros__parameters:
     deadtime: 0.3
     max_queue_length: 10000
-    input_timeout: 0.05
+    input_timeout: 0.1
     late_tolerance: 0.002
     subscription_depth: 1000
     lockstep: false

@@ -158,9 +158,10 @@ RELAY_WIRING = [
            'after a change; 0 forwards at once)', 's', 0.0, 10.0),
     wiring('max_queue_length', 10000, 'Most commands waiting; overflow drops the oldest', '',
            1, 10 ** 7, read_only=True),
-    # Silence: 5 controller periods, far beyond the controller's loop jitter (p99 < 1 ms), short
-    # enough that a held command moves the force little (docs/safety.md).
-    wiring('input_timeout', 0.05, 'Real time: no command queued for this long and none waiting '
+    # Silence: 10 controller periods, clear of the controller's longest output gaps measured
+    # here (33 ms on the loaded 2-core machine); it only acts once the queue is spent, so with
+    # deadtime >= input_timeout the zero follows the last command at once (docs/safety.md).
+    wiring('input_timeout', 0.1, 'Real time: no command queued for this long and none waiting '
            '-> publish 0.0 once (valve closed) and ERROR on /diagnostics', 's', 0.0, 10.0,
            lo_open=True),
     wiring('late_tolerance', 0.002, 'Real time, system clock: a command that cannot be released '
@@ -185,7 +186,8 @@ PLANT_WIRING = [
     wiring('sensor_rate', 100.0, 'Rate of the pressure and joint_states messages in real time',
            'Hz', 0.0, 10000.0, lo_open=True, read_only=True),
     # The valve amplifier's command watchdog (docs/safety.md): 0.1 s = 10 controller periods,
-    # far above the relay's output gaps under load, fixed for a run like an amplifier's setting.
+    # above the relay's longest output gaps measured here (76-82 ms in 60 s at load ~2 on the
+    # shared 2-core machine; p99.9 33 ms); fixed for a run, like an amplifier's setting.
     wiring('command_timeout', 0.1, 'Real time: no valve_command_delayed for this long -> the '
            'applied command becomes 0 (valve closed) and ERROR on /diagnostics until commands '
            'resume (lockstep: lockstep_timeout governs)', 's', 0.0, 10.0, lo_open=True,

@@ -1,8 +1,12 @@
-"""Deadtime relay node in one process: time-driven release, initial 0.0, changes, lockstep."""
+"""
+Deadtime relay node in one process: time-driven release, initial 0.0, changes, lockstep, and
+the fail-closed paths: silence zero, clamping, late drops, losses counted.
+"""
 
 import time
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hydro_force_control.ros.nodes.deadtime_relay_node import DeadtimeRelayNode
 import pytest
 from rclpy.parameter import Parameter
@@ -11,7 +15,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 pytestmark = pytest.mark.ros
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# Deep enough for the flood test's outputs (a test-side overflow is not the relay's loss).
+RELIABLE = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Rig:
@@ -32,6 +37,9 @@ class Rig:
         self.io.create_subscription(
             Float64, 'valve_command_delayed',
             lambda m: self.out.append((time.monotonic(), m.data)), RELIABLE)
+        self.diagnostics = []
+        self.io.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diagnostics.extend(
+            s for s in m.status if s.name.endswith('deadtime_relay')), 100)
         assert ros.spin_until(lambda: self.pub.get_subscription_count() > 0
                               and self.relay.pub.get_subscription_count() > 0, 5.0)
 
@@ -52,9 +60,11 @@ def test_release_is_time_driven_and_matches_the_deadtime(ros):
         sent[i / 10] = rig.send(i / 10)
         ros.spin_for(0.02)
     # No further arrivals: every value must still come out, driven by the relay's timers.
-    assert ros.spin_until(lambda: len(rig.out) >= 6, 2.0)
-    assert rig.out[0][1] == 0.0             # valve closed until the first delayed command
-    for t_out, value in rig.out[1:]:
+    assert ros.spin_until(lambda: len(rig.out) >= 10, 2.0)
+    # Valve closed until the first delayed command: 0.0 answers each command received before
+    # it (all five here: they were sent within the first deadtime).
+    assert [v for _, v in rig.out[:5]] == [0.0] * 5
+    for t_out, value in rig.out[5:]:
         assert t_out - sent[value] == pytest.approx(0.2, abs=0.015)
     assert all(abs(d - 0.2) < 0.005 for d in [rig.relay.queue.last_delay])
     assert len(rig.relay.queue) == 0
@@ -80,7 +90,7 @@ def test_deadtime_change_applies_to_commands_received_after_it(ros):
     # The older command (0.3 s) is due after the newer one: it is superseded, never applied
     # after a newer command.
     ros.spin_for(0.3 - (time.monotonic() - t_old) + 0.05)
-    assert [v for _, v in rig.out] == [0.0, 0.2]
+    assert [v for _, v in rig.out] == [0.0, 0.0, 0.2]
     assert rig.relay.queue.superseded == 1
 
 
@@ -142,10 +152,127 @@ def test_one_release_timer_serves_every_queued_command(ros):
         sent[i / 10] = rig.send(i / 10)
         ros.spin_for(0.01)
         assert len(list(rig.relay.timers)) == timers      # no timer created per command
-    assert ros.spin_until(lambda: len(rig.out) >= 11, 2.0)
-    for t_out, value in rig.out[1:11]:
+    released = lambda: [(t, v) for t, v in rig.out if v != 0.0]  # noqa: E731
+    assert ros.spin_until(lambda: len(released()) == 10, 2.0)
+    for t_out, value in released():
         assert t_out - sent[value] == pytest.approx(0.1, abs=0.015)
     # The same timer then serves the silence deadline; after the silence zero it is idle.
-    assert ros.spin_until(lambda: len(rig.out) == 12, 2.0)
-    assert rig.out[-1][1] == 0.0 and len(list(rig.relay.timers)) == timers
+    assert ros.spin_until(lambda: rig.relay._silent and rig.out[-1][1] == 0.0, 2.0)
+    assert len(list(rig.relay.timers)) == timers
     assert rig.relay.release_timer.is_canceled()            # idle when nothing is queued
+
+
+OK, WARN, ERROR = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                                             DiagnosticStatus.ERROR))
+
+
+def _level(status):
+    return status.level if isinstance(status.level, int) else ord(status.level)
+
+
+def _values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_silent_input_publishes_zero_once_and_resumes(ros):
+    rig = Rig(ros, deadtime=0.05, input_timeout=0.1)
+    for _ in range(20):
+        rig.send(0.5)
+        ros.spin_for(0.01)
+    # The controller falls silent: after its last command is released, one explicit 0.0.
+    assert ros.spin_until(lambda: rig.out[-1][1] == 0.0 and rig.relay._silent, 3.0)
+    ros.spin_for(0.5)
+    values = [v for _, v in rig.out]
+    last_command = max(i for i, v in enumerate(values) if v == 0.5)
+    assert values[last_command + 1:] == [0.0]            # once, not per cycle
+    assert ros.spin_until(lambda: any(
+        _level(d) == ERROR and '/valve_command ' in d.message
+        and 'published 0.0' in d.message for d in rig.diagnostics), 3.0)
+    # Commands resume: relayed again, diagnostics OK.
+    mark = len(rig.diagnostics)
+    for _ in range(10):
+        rig.send(0.25)
+        ros.spin_for(0.01)
+    assert ros.spin_until(lambda: rig.out[-1][1] == 0.25, 2.0) and not rig.relay._silent
+    assert ros.spin_until(lambda: any(_level(d) == OK
+                                      for d in rig.diagnostics[mark:]), 3.0)
+
+
+def test_out_of_range_commands_are_clamped_and_counted(ros):
+    rig = Rig(ros, deadtime=0.0, diagnostics_period=0.2)
+    for value in (5.0, -7.0, 1e308, float('nan'), 0.5):
+        rig.send(value)
+    assert ros.spin_until(lambda: len(rig.out) == 4, 2.0)
+    assert [v for _, v in rig.out] == [1.0, -1.0, 1.0, 0.5]
+    counts = rig.relay.counts()
+    assert counts['clamped_commands'] == 3 and counts['dropped_non_finite'] == 1
+    assert counts['received'] == 5 and counts['released'] == 4
+    assert ros.spin_until(lambda: any(
+        _level(d) == WARN and '3 clamped to [-1, 1]' in d.message
+        and _values(d)['clamped_commands'] == '3' for d in rig.diagnostics), 3.0)
+
+
+def test_commands_too_late_to_release_in_time_are_dropped_and_counted(ros):
+    rig = Rig(ros, deadtime=0.05, late_tolerance=0.002, input_timeout=0.2,
+              diagnostics_period=0.2)
+    rig.send(0.1)
+    assert ros.spin_until(lambda: len(rig.out) == 2, 2.0)     # initial 0.0, then 0.1
+    # The relay's executor stalls for 0.3 s while five commands arrive: their reception times
+    # are 0.3 s old when it takes them, past deadtime + tolerance. They are dropped, never
+    # released 0.25 s late.
+    for value in (0.2, 0.3, 0.4, 0.5, 0.6):
+        rig.send(value)
+    time.sleep(0.3)
+    assert ros.spin_until(lambda: rig.relay.received == 6, 2.0)
+    ros.spin_for(0.1)
+    counts = rig.relay.counts()
+    assert counts['dropped_late'] == 5 and counts['released'] == 1
+    assert [v for _, v in rig.out][:2] == [0.0, 0.1]
+    assert all(v not in (0.2, 0.3, 0.4, 0.5, 0.6) for _, v in rig.out)
+    assert rig.relay.queue.max_delay_error <= 0.002 + 0.001   # the released one, after publish
+    assert ros.spin_until(lambda: any(
+        _level(d) >= WARN and 'dropped late' in d.message
+        for d in rig.diagnostics), 3.0)
+    # Nothing usable arrived: the silence zero follows and says the commands were dropped.
+    assert ros.spin_until(lambda: rig.relay._silent and rig.out[-1][1] == 0.0, 2.0)
+
+
+def test_commands_overwritten_before_the_relay_took_them_are_counted(ros):
+    rig = Rig(ros, deadtime=0.05, subscription_depth=10, diagnostics_period=0.2)
+    rig.send(0.1)
+    assert ros.spin_until(lambda: rig.relay.received == 1, 2.0)
+    # 100 commands while the relay's executor is not running: its queue keeps the newest 10.
+    for k in range(100):
+        rig.send(k / 1000)
+    time.sleep(0.1)
+    assert ros.spin_until(lambda: rig.relay.received == 11, 2.0)
+    ros.spin_for(0.2)
+    counts = rig.relay.counts()
+    assert counts['received'] == 11 and counts['lost_before_receipt'] == 90
+    assert counts['received'] + counts['lost_before_receipt'] == 101
+    assert ros.spin_until(lambda: any(
+        _level(d) == WARN and '90 lost before receipt' in d.message
+        for d in rig.diagnostics), 3.0)
+
+
+def test_flood_at_a_moderate_rate_loses_nothing_silently(ros):
+    """2000 commands/s for 1 s: every command sent is accounted for, outputs in order."""
+    rig = Rig(ros, deadtime=0.1, late_tolerance=0.002, input_timeout=1.0)
+    sent = 0
+    t0 = time.monotonic()
+    while sent < 2000:
+        due = min(2000, int((time.monotonic() - t0) * 2000) + 1)
+        while sent < due:
+            sent += 1
+            rig.send(sent * 1e-4)
+        rig.ros.executor.spin_once(timeout_sec=0.0)
+    assert ros.spin_until(lambda: rig.relay.received + rig.relay.gaps.lost == sent, 5.0)
+    assert ros.spin_until(lambda: len(rig.relay.queue) == 0, 3.0)
+    ros.spin_for(0.2)
+    c = rig.relay.counts()
+    print(f'flood 2000/s in one process: {c}')
+    assert c['received'] + c['lost_before_receipt'] == sent
+    assert c['received'] == (c['released'] + c['dropped_late'] + c['dropped_overflow']
+                             + c['dropped_non_finite'] + c['superseded'] + c['queue_length'])
+    out = [v for _, v in rig.out if v != 0.0]     # not the initial (or a silence) 0.0
+    assert len(out) == c['released'] and out == sorted(out)     # never reordered

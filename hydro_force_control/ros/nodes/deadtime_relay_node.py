@@ -6,8 +6,9 @@ time (the DDS reception timestamp when the node clock is the system clock, so ti
 in the subscription queue counts; the node-clock time of the callback under sim time), and a
 one-shot timer on the node clock (so sim time is honoured) releases it ``deadtime`` later:
 release is time-driven, never triggered by the next arrival. Until the first delayed command is
-due the output is 0.0 (valve closed), published once when the first command arrives. The queue
-is bounded; time running backwards clears it; a ``deadtime`` change applies to commands received
+due the output is 0.0 (valve closed), published once per command received (as a delay line
+outputs its initial value, so the plant's command watchdog sees a live stream). The queue is
+bounded; time running backwards clears it; a ``deadtime`` change applies to commands received
 after it; ``deadtime = 0`` forwards in the subscription callback.
 
 Fail closed and truthful (real time):
@@ -17,7 +18,7 @@ Fail closed and truthful (real time):
   the clock advances in steps and the timer fires at the first step past the due time);
 * silent input: when no command has been queued for ``input_timeout`` and none is waiting, 0.0
   is published once (valve closed, ERROR on ``/diagnostics``, one log line); the next command
-  clears it (one log line);
+  clears it (one log line) and 0.0 is output per command again until the first one is due;
 * commands outside [-1, 1] are clamped (``clamped_commands``), non-finite ones dropped;
 * every loss is counted: ``received`` (taken from the subscription), ``lost_before_receipt``
   (gaps in the publishers' DDS sequence numbers: overwritten in a full subscription queue),
@@ -47,8 +48,10 @@ from std_msgs.msg import Float64
 
 DIAGNOSTIC_NAME = 'hydro_force_control: deadtime_relay'
 # Counters whose increase within a diagnostics period makes the report a WARN.
-_LOSSES = ('lost_before_receipt', 'dropped_late', 'dropped_overflow', 'dropped_non_finite',
-           'clamped_commands', 'released_late')
+_LOSSES = {'lost_before_receipt': 'lost before receipt', 'dropped_late': 'dropped late',
+           'dropped_overflow': 'dropped (queue overflow)',
+           'dropped_non_finite': 'dropped non-finite', 'clamped_commands': 'clamped to [-1, 1]',
+           'released_late': 'released late (publish preempted)'}
 
 
 def build_config(values):
@@ -82,12 +85,13 @@ class DeadtimeRelayNode(Node):
         self._last_input = None        # node time the last command was queued
         self._received_at_last_input = 0
         self._silent = False           # the silence zero has been published
+        self._filling = True           # nothing released since the start or the silence zero
         self.received = 0
         self.released = 0
         self.zeros_published = 0
         self.dropped_invalid = 0
         self.clamped = 0
-        self._reported = dict.fromkeys(_LOSSES + ('received', 'released'), 0)
+        self._reported = dict.fromkeys(tuple(_LOSSES) + ('received', 'released'), 0)
         self.pub = self.create_publisher(Float64, 'valve_command_delayed', qos('command'))
         self.pub_delay = self.create_publisher(Float64, '~/measured_delay', qos('state'))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -112,6 +116,7 @@ class DeadtimeRelayNode(Node):
             # Sim time restarted: queued release times belong to the old timeline.
             self._disarm()
             self.queue.clear()
+            self._filling = True
             if self._last_input is not None:
                 self._last_input = now
             self.get_logger().warning('time jumped backwards: delay queue cleared')
@@ -168,9 +173,6 @@ class DeadtimeRelayNode(Node):
             if 0 < stamp * 1e-9 <= now:
                 received = stamp * 1e-9
         if not self._started:
-            if self.queue.deadtime > 0.0:
-                self._publish(self.queue.initial)
-                self.zeros_published += 1
             self._started = True
             self._last_input = now
         late = self.queue.dropped_late
@@ -186,6 +188,12 @@ class DeadtimeRelayNode(Node):
                 self._publish_diagnostics()
             if due_now:
                 self._release(now)
+        if self._filling:
+            # Until the first command is due, the output is 0.0 (valve closed), once per command
+            # received, as a delay line outputs its initial value: a plant's command watchdog
+            # sees a live stream, not a deadtime of silence.
+            self._publish(self.queue.initial)
+            self.zeros_published += 1
         self._arm()
 
     def _warn_late(self):
@@ -239,6 +247,7 @@ class DeadtimeRelayNode(Node):
             self._warn_late()
         if not values:
             return
+        self._filling = False
         self.released += len(values)
         self._delay_msg.data = float(self.queue.last_delay)
         self.pub_delay.publish(self._delay_msg)
@@ -248,6 +257,7 @@ class DeadtimeRelayNode(Node):
                 or now - self._last_input < self.input_timeout):
             return
         self._silent = True
+        self._filling = True
         self._publish(0.0)
         self.zeros_published += 1
         self.get_logger().error(self._silence_message(now))
@@ -304,13 +314,14 @@ class DeadtimeRelayNode(Node):
                        'period_released': window['released']})
         level, message = OK, 'relaying' if self._started or self.lockstep else \
             f'waiting for the first command on {self.input_topic}'
-        losses = [f'{window[k]} {k.replace("_", " ")}' for k in _LOSSES if window[k]]
+        losses = [f'{window[k]} {text}' for k, text in _LOSSES.items() if window[k]]
         if losses:
             level = WARN
             message = (f'{window["received"]} received, {window["released"]} released, '
                        + ', '.join(losses) + ' since the last report')
         if self._silent:
-            level, message = ERROR, self._silence_message(seconds(self.get_clock().now()))
+            silence = self._silence_message(seconds(self.get_clock().now()))
+            level, message = ERROR, silence + ('; ' + message if losses else '')
         self.pub_diag.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message, values))
 
 

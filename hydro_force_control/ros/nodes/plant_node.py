@@ -88,6 +88,7 @@ class PlantNode(Node):
         self._last_command = None      # node time of the last valid command (real time)
         self._tripped = False          # the command watchdog has closed the valve
         self.watchdog_trips = 0
+        self.max_command_gap = 0.0
 
         self.pub_head = self.create_publisher(FluidPressure, 'head_pressure',
                                               qos('sensor_publisher'))
@@ -126,7 +127,7 @@ class PlantNode(Node):
         self.qos_watch = QosWatch(self)
 
     # ------------------------------------------------------------------ command input
-    def _on_command(self, msg):
+    def _on_command(self, msg, info):
         if not finite(msg.data):
             self.invalid_commands += 1
             self.get_logger().warning(f'dropped non-finite valve command {msg.data!r}',
@@ -136,6 +137,16 @@ class PlantNode(Node):
         self.commands += 1
         if not self.lockstep:
             now = seconds(self.get_clock().now())
+            if not self.get_clock().ros_time_is_active:
+                # Arrival, not processing, restarts the watch (the DDS reception time is on
+                # the system clock, as the node clock is here): like an amplifier's watchdog,
+                # it does not count the time the command waited for this executor.
+                stamp = (info.get('received_timestamp') or 0) * 1e-9
+                if 0.0 < stamp <= now:
+                    now = stamp
+            if self._last_command is not None:
+                # The longest silence seen: what command_timeout has to stay clear of.
+                self.max_command_gap = max(self.max_command_gap, now - self._last_command)
             if self._tripped:
                 self._tripped = False
                 self.get_logger().info(
@@ -310,6 +321,7 @@ class PlantNode(Node):
                   'command_age_s': (now - self._last_command if self._last_command is not None
                                     else float('nan')),
                   'watchdog_trips': self.watchdog_trips,
+                  'max_command_gap_s': self.max_command_gap,
                   'contact_force_n': tr.contact_force, 'at_relief': tr.at_relief,
                   'preset': self.get_parameter('preset').value,
                   'environment': self.params.environment}
