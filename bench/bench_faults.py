@@ -262,6 +262,30 @@ def _settle(bench, target, forces, level, timeout):
     return False
 
 
+# The plant's own lag from command to flow: transport delay 0.02 s plus the 20 Hz spool
+# settling; a command applied before an instant still moves the force for this long after it.
+VALVE_LAG = 0.05
+
+
+def force_changes(rows, spent, closed):
+    """
+    Return the contact force figures of a kill from ``~/truth`` rows ``(time, u, force)``.
+
+    ``spent``: when the commands in flight were spent (the last one applied); ``closed``: when
+    the applied u became 0 for good. The force change is the largest deviation over the next
+    second from the force at ``spent``, and from the force at ``closed + VALVE_LAG`` (what is
+    left once the valve has answered its last command).
+    """
+    def at(t):
+        return min((abs(row[0] - t), row[2]) for row in rows)[1]
+    f_spent, f_shut = at(spent), at(closed + VALVE_LAG)
+    after_spent = [f for t, _, f in rows if spent <= t <= spent + 1.0]
+    after_shut = [f for t, _, f in rows if closed + VALVE_LAG <= t <= closed + VALVE_LAG + 1.0]
+    return {'force_when_spent_n': f_spent,
+            'force_change_after_spent_n': max(abs(f - f_spent) for f in after_spent),
+            'force_change_after_closed_n': max(abs(f - f_shut) for f in after_shut)}
+
+
 def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
                   input_timeout=None, trace=False):
     """
@@ -309,12 +333,9 @@ def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
     last_open = max([t for t, u, _ in rows if u != 0.0], default=killed)
     closed = next((t for t, u, _ in rows if t > last_open), float('nan'))
     spent = killed + (deadtime if victim == 'controller' else 0.0)
-    f_spent = min((abs(t - spent), f) for t, _, f in rows)[1]
-    window = [f for t, _, f in rows if spent <= t <= spent + 1.0]
     out = {'victim': victim, 'after_step_s': after_step, 'u_zero_after_kill_s': closed - killed,
-           'force_when_spent_n': f_spent,
-           'force_change_after_spent_n': max(abs(f - f_spent) for f in window),
            'u_held': next((u for t, u, _ in reversed(rows) if u != 0.0), 0.0)}
+    out.update(force_changes(rows, spent, closed))
     if trace:
         out['trace'] = [(t - killed, u, f) for t, u, f in truth if t > killed - 0.5]
     return out
@@ -334,22 +355,25 @@ def bench_watchdog(repeat=3):
 
 def print_watchdog(rows):
     """Print the watchdog table."""
-    print('kill -9 after a 200 -> 1500 N step, real time, deadtime 0.3 s (u = 0: the plant\'s '
-          'applied command, from ~/truth; force: contact force change in the 1 s after the '
-          'commands in flight are spent)')
+    print('kill -9 after a 200 -> 1500 N step, real time, deadtime 0.3 s. u = 0: the applied '
+          'command (plant ~/truth); force change: largest in the 1 s after the commands in '
+          f'flight were spent, and after the valve closed + {VALVE_LAG} s (its own lag)')
     for r in rows:
         print(f'  {r["victim"]:15s} {r["after_step_s"] * 1e3:4.0f} ms after the step: u = 0 '
               f'{r["u_zero_after_kill_s"] * 1e3:6.1f} ms after the kill (held u '
-              f'{r["u_held"]:+.4f}), force {r["force_when_spent_n"]:6.0f} N then max change '
-              f'{r["force_change_after_spent_n"]:6.1f} N')
+              f'{r["u_held"]:+.4f}); force {r["force_when_spent_n"]:5.0f} N when spent, '
+              f'change {r["force_change_after_spent_n"]:6.1f} N after it, '
+              f'{r["force_change_after_closed_n"]:5.1f} N after closing')
 
 
 def main(argv=None):
     """Run the fault benchmarks and print their figures."""
     argv = sys.argv[1:] if argv is None else argv
-    rows = bench_relay_flood()
-    print_flood(rows)
-    print(f'  ({os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f})')
+    load0 = os.getloadavg()[0]
+    print_flood(bench_relay_flood())
+    print_watchdog(bench_watchdog())
+    print(f'  ({os.cpu_count()} cores, load average {load0:.2f} -> {os.getloadavg()[0]:.2f};'
+          ' it includes whatever else runs here)')
 
 
 if __name__ == '__main__':

@@ -1,6 +1,7 @@
 """
-Deadtime relay node in one process: time-driven release, initial 0.0, changes, lockstep, and
-the fail-closed paths: silence zero, clamping, late drops, losses counted.
+Deadtime relay node in one process: time-driven release, initial 0.0, changes, lockstep.
+
+And the fail-closed paths: silence zero, clamping, late drops, losses counted.
 """
 
 import time
@@ -38,8 +39,9 @@ class Rig:
             Float64, 'valve_command_delayed',
             lambda m: self.out.append((time.monotonic(), m.data)), RELIABLE)
         self.diagnostics = []
-        self.io.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.diagnostics.extend(
-            s for s in m.status if s.name.endswith('deadtime_relay')), 100)
+        self.io.create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: self.diagnostics.extend(
+                s for s in m.status if s.name.endswith('deadtime_relay')), 100)
         assert ros.spin_until(lambda: self.pub.get_subscription_count() > 0
                               and self.relay.pub.get_subscription_count() > 0, 5.0)
 
@@ -162,8 +164,8 @@ def test_one_release_timer_serves_every_queued_command(ros):
     assert rig.relay.release_timer.is_canceled()            # idle when nothing is queued
 
 
-OK, WARN, ERROR = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
-                                             DiagnosticStatus.ERROR))
+OK, WARN, ERROR = (ord(level) for level in (
+    DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR))
 
 
 def _level(status):

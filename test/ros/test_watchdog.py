@@ -24,8 +24,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 pytestmark = pytest.mark.ros
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-OK, WARN, ERROR = (ord(level) for level in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
-                                             DiagnosticStatus.ERROR))
+OK, WARN, ERROR = (ord(level) for level in (
+    DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR))
 U = TRUTH_FIELDS.index('u_applied')
 FORCE = TRUTH_FIELDS.index('contact_force')
 
@@ -113,6 +113,23 @@ def test_watchdog_counts_non_finite_commands_as_silence(ros):
     assert listen.truth[-1][1] == 0.0
 
 
+# The plant's own lag from command to flow (transport delay 0.02 s, 20 Hz spool settling).
+VALVE_LAG = 0.05
+
+
+def force_changes(rows, spent, closed):
+    """Return the largest contact force changes within 1 s after ``spent`` / the closing."""
+    def at(t):
+        return min((abs(row[0] - t), row[2]) for row in rows)[1]
+    f_spent, f_shut = at(spent), at(closed + VALVE_LAG)
+    return {'force_when_spent_n': f_spent,
+            'force_change_after_spent_n': max(
+                abs(f - f_spent) for t, _, f in rows if spent <= t <= spent + 1.0),
+            'force_change_after_closed_n': max(
+                abs(f - f_shut) for t, _, f in rows
+                if closed + VALVE_LAG <= t <= closed + VALVE_LAG + 1.0)}
+
+
 def _args(name, **parameters):
     entry = next(e for e in NODES if e.name == name)
     args = ros_arguments(entry, {})[1:]
@@ -169,10 +186,9 @@ def test_sigkill_of_a_peer_leaves_the_plant_closed(ros, processes, victim, after
         assert ros.spin_until(lambda: any('/valve_command ' in m and 'published 0.0' in m
                                           for m in listen.errors('deadtime_relay', killed)),
                               5.0)
-    spent = killed + (deadtime if victim == 'controller' else 0.0)
-    f_spent = min((abs(t - spent), f) for t, _, f in truth)[1]
-    window = [f for t, _, f in truth if spent <= t <= spent + 1.0]
+    f = force_changes(truth, killed + (deadtime if victim == 'controller' else 0.0), closed)
     print(f'\nkill -9 {victim} {after_step * 1e3:.0f} ms after the step: applied u = 0 '
-          f'{closed - killed:.3f} s after the kill; contact force {f_spent:.0f} N when the '
-          f'commands in flight were spent, max change in the next 1 s '
-          f'{max(abs(f - f_spent) for f in window):.1f} N (load {os.getloadavg()[0]:.2f})')
+          f'{closed - killed:.3f} s after the kill; contact force {f["force_when_spent_n"]:.0f} N'
+          f' when the commands in flight were spent, then changed by up to '
+          f'{f["force_change_after_spent_n"]:.1f} N ({f["force_change_after_closed_n"]:.1f} N '
+          f'after the valve closed + {VALVE_LAG} s) (load {os.getloadavg()[0]:.2f})')
