@@ -10,13 +10,15 @@ processes over Fast DDS on this machine:
   (``python -m bench.bench_faults sink FILE``, reliable, deep history so it never loses a sample)
   records every ``valve_command_delayed`` with its DDS source timestamp. Printed per rate:
   sent, what the relay says it received / released / dropped (its ``/diagnostics``), what the
-  sink got, and the delay error of what was released: the relay's own ``max_delay_error_s`` and
-  the true one, release (source) time at the relay minus send time here minus the deadtime;
+  sink got, the delay error of what was released (the relay's own ``max_delay_error_s``, and
+  the true one: release (source) time at the relay minus send time here minus the deadtime)
+  and the relay's CPU time per command received (utime + stime over the flood);
 * watchdog (:func:`bench_watchdog`): plant + relay + controller in real time, a 200 -> 1500 N
   step, then ``kill -9`` of the controller (or of the relay) 45 ms (or 350 ms) after it. Printed:
   the time from the kill to the plant's applied u = 0 (``~/truth`` u_applied), and the contact
   force change from the moment the commands in flight are spent (the kill plus the deadtime for
-  the controller, the kill for the relay) to 1 s later.
+  the controller, the kill for the relay) to 1 s later, and from the closing plus the valve's
+  own lag (``VALVE_LAG``); then the relay kill again with shorter ``command_timeout`` values.
 
 Benchmarks measure and print; they do not assert.
 """
@@ -56,6 +58,12 @@ def _stop(proc, sig=signal.SIGINT):
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+def _cpu_seconds(pid):
+    with open(f'/proc/{pid}/stat') as f:
+        parts = f.read().rsplit(')', 1)[1].split()
+    return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def sink_main(path):
@@ -144,10 +152,11 @@ def _number(values, key):
         return float('nan')
 
 
-def _flood_once(bench, rate, seconds, deadtime, tmp):
+def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
     from hydro_force_control.ros.nodes.common import qos
     from std_msgs.msg import Float64
-    relay = _start('deadtime_relay', deadtime=deadtime, diagnostics_period=0.25)
+    relay = _start('deadtime_relay', deadtime=deadtime, diagnostics_period=0.25,
+                   **relay_parameters)
     path = os.path.join(tmp, f'sink_{rate}.npy')
     sink = subprocess.Popen([sys.executable, '-m', 'bench.bench_faults', 'sink', path],
                             env=os.environ.copy(), cwd=ROOT, stdout=subprocess.DEVNULL,
@@ -163,6 +172,7 @@ def _flood_once(bench, rate, seconds, deadtime, tmp):
         n = int(rate * seconds)
         sent_ns = np.zeros(n + 1, dtype=np.int64)
         msg = Float64()
+        cpu0 = _cpu_seconds(relay.pid)
         t0 = time.perf_counter()
         k = 0
         next_spin = t0
@@ -183,6 +193,7 @@ def _flood_once(bench, rate, seconds, deadtime, tmp):
         # Drain: the relay releases the last commands a deadtime later; wait for its counters
         # to stop moving (two reports in a row with the same received/released counts).
         bench.spin(deadtime)
+        cpu = _cpu_seconds(relay.pid) - cpu0      # the flood and its release, no idle tail
         during = bench.status.get('deadtime_relay', ('', '', {}))[:2]
         bench.spin(0.5)
         last = [None]
@@ -216,10 +227,13 @@ def _flood_once(bench, rate, seconds, deadtime, tmp):
         float('nan'),
         'true_p99_delay_error_ms': float(np.percentile(np.abs(errors), 99)) * 1e3
         if errors.size else float('nan'),
+        'relay_cpu_s': cpu,
+        'cpu_per_command_us': cpu / max(1.0, _number(values, 'received')) * 1e6,
         'level': during[0], 'message': during[1]}
 
 
-def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIME):
+def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIME,
+                      **relay_parameters):
     """Flood a fresh relay at each rate; return one dict of counts and delay errors per rate."""
     bench = _Bench()
     sub = bench.watch_diagnostics()
@@ -227,7 +241,8 @@ def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIM
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for rate in rates:
-                rows.append(_flood_once(bench, rate, seconds, deadtime, tmp))
+                rows.append(_flood_once(bench, rate, seconds, deadtime, tmp,
+                                        **relay_parameters))
     finally:
         bench.node.destroy_subscription(sub)
         bench.close()
@@ -240,14 +255,15 @@ def print_flood(rows):
           "relay's /diagnostics; sink = what a subscriber got; delay error = release - send - "
           'deadtime)')
     print(f'  {"rate/s":>7} {"sent":>6} {"recv":>6} {"lost":>6} {"late":>6} {"ovfl":>5} '
-          f'{"released":>8} {"sink":>6} {"relay max":>9} {"true max":>9} {"true p99":>9}  '
-          'diagnostics')
+          f'{"released":>8} {"sink":>6} {"relay max":>9} {"true max":>9} {"true p99":>9} '
+          f'{"cpu/cmd":>8}  diagnostics during the flood')
     for r in rows:
         print(f'  {r["achieved_rate"]:7.0f} {r["sent"]:6d} {r["received"]:6.0f} '
               f'{r["lost_before_receipt"]:6.0f} {r["dropped_late"]:6.0f} '
               f'{r["dropped_overflow"]:5.0f} {r["released"]:8.0f} {r["sink"]:6d} '
               f'{r["relay_max_delay_error_ms"]:7.2f}ms {r["true_max_delay_error_ms"]:7.2f}ms '
-              f'{r["true_p99_delay_error_ms"]:7.2f}ms  {r["level"]}: {r["message"]}')
+              f'{r["true_p99_delay_error_ms"]:7.2f}ms {r["cpu_per_command_us"]:6.0f}us  '
+          f'{r["level"]}: {r["message"][:90]}')
 
 
 def _settle(bench, target, forces, level, timeout):
@@ -341,15 +357,24 @@ def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
     return out
 
 
-def bench_watchdog(repeat=3):
-    """Return the watchdog figures: controller and relay killed, ``repeat`` runs each."""
+def bench_watchdog(repeat=3, timeouts=(0.03, 0.05)):
+    """
+    Return the watchdog figures: controller and relay killed, ``repeat`` runs each.
+
+    Then the relay killed during the push with shorter ``command_timeout`` values (one run
+    each): the force change grows with the time the held command stays applied.
+    """
     rows = []
     for victim, after_step in (('controller', 0.045), ('deadtime_relay', 0.045),
                                ('deadtime_relay', 0.35)):
         for _ in range(repeat):
             r = watchdog_once(victim, after_step)
             if r is not None:
-                rows.append(r)
+                rows.append(dict(r, command_timeout=0.1))
+    for timeout in timeouts:
+        r = watchdog_once('deadtime_relay', 0.35, command_timeout=timeout)
+        if r is not None:
+            rows.append(dict(r, command_timeout=timeout))
     return rows
 
 
@@ -359,7 +384,8 @@ def print_watchdog(rows):
           'command (plant ~/truth); force change: largest in the 1 s after the commands in '
           f'flight were spent, and after the valve closed + {VALVE_LAG} s (its own lag)')
     for r in rows:
-        print(f'  {r["victim"]:15s} {r["after_step_s"] * 1e3:4.0f} ms after the step: u = 0 '
+        print(f'  {r["victim"]:15s} {r["after_step_s"] * 1e3:4.0f} ms after the step, '
+              f'command_timeout {r.get("command_timeout", 0.1):.2f} s: u = 0 '
               f'{r["u_zero_after_kill_s"] * 1e3:6.1f} ms after the kill (held u '
               f'{r["u_held"]:+.4f}); force {r["force_when_spent_n"]:5.0f} N when spent, '
               f'change {r["force_change_after_spent_n"]:6.1f} N after it, '
