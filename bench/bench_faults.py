@@ -35,7 +35,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FLOOD_SECONDS = 2.0
-FLOOD_RATES = (500, 1000, 2000, 4000, 8000, 16000)
+FLOOD_RATES = (100, 500, 1000, 2000, 4000, 8000, 16000)
 DEADTIME = 0.3
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
@@ -155,6 +155,7 @@ def _number(values, key):
 def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
     from hydro_force_control.ros.nodes.common import qos
     from std_msgs.msg import Float64
+    load = os.getloadavg()[0]
     relay = _start('deadtime_relay', deadtime=deadtime, diagnostics_period=0.25,
                    **relay_parameters)
     path = os.path.join(tmp, f'sink_{rate}.npy')
@@ -216,13 +217,14 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
     ok = (index >= 1) & (index <= n)
     errors = (got[1][ok] - sent_ns[index[ok]]) * 1e-9 - deadtime
     return {
-        'rate': rate, 'achieved_rate': n / elapsed, 'sent': n,
+        'rate': rate, 'achieved_rate': n / elapsed, 'sent': n, 'load': load,
         'received': _number(values, 'received'), 'released': _number(values, 'released'),
         'lost_before_receipt': _number(values, 'lost_before_receipt'),
         'dropped_late': _number(values, 'dropped_late'),
         'dropped_overflow': _number(values, 'dropped_overflow'),
         'sink': int(ok.sum()),
         'relay_max_delay_error_ms': _number(values, 'max_delay_error_s') * 1e3,
+        'relay_max_transport_ms': _number(values, 'max_transport_delay_s') * 1e3,
         'true_max_delay_error_ms': float(np.max(np.abs(errors))) * 1e3 if errors.size else
         float('nan'),
         'true_p99_delay_error_ms': float(np.percentile(np.abs(errors), 99)) * 1e3
@@ -253,16 +255,18 @@ def print_flood(rows):
     """Print the flood table."""
     print(f'relay flood, deadtime {DEADTIME} s, {FLOOD_SECONDS} s per rate (counts from the '
           "relay's /diagnostics; sink = what a subscriber got; delay error = release - send - "
-          'deadtime)')
+          "deadtime; transport = the relay's max reception - source time)")
     print(f'  {"rate/s":>7} {"sent":>6} {"recv":>6} {"lost":>6} {"late":>6} {"ovfl":>5} '
           f'{"released":>8} {"sink":>6} {"relay max":>9} {"true max":>9} {"true p99":>9} '
-          f'{"cpu/cmd":>8}  diagnostics during the flood')
+          f'{"transport":>9} {"cpu/cmd":>8} {"load":>5}  diagnostics during the flood')
     for r in rows:
         print(f'  {r["achieved_rate"]:7.0f} {r["sent"]:6d} {r["received"]:6.0f} '
               f'{r["lost_before_receipt"]:6.0f} {r["dropped_late"]:6.0f} '
               f'{r["dropped_overflow"]:5.0f} {r["released"]:8.0f} {r["sink"]:6d} '
               f'{r["relay_max_delay_error_ms"]:7.2f}ms {r["true_max_delay_error_ms"]:7.2f}ms '
-              f'{r["true_p99_delay_error_ms"]:7.2f}ms {r["cpu_per_command_us"]:6.0f}us  '
+              f'{r["true_p99_delay_error_ms"]:7.2f}ms {r["relay_max_transport_ms"]:7.2f}ms '
+          f'{r["cpu_per_command_us"]:6.0f}us '
+          f'{r["load"]:5.2f}  '
           f'{r["level"]}: {r["message"][:90]}')
 
 

@@ -91,6 +91,7 @@ class DeadtimeRelayNode(Node):
         self.zeros_published = 0
         self.dropped_invalid = 0
         self.clamped = 0
+        self.max_transport_delay = 0.0
         self._reported = dict.fromkeys(tuple(_LOSSES) + ('received', 'released'), 0)
         self.pub = self.create_publisher(Float64, 'valve_command_delayed', qos('command'))
         self.pub_delay = self.create_publisher(Float64, '~/measured_delay', qos('state'))
@@ -172,6 +173,13 @@ class DeadtimeRelayNode(Node):
             stamp = info.get('received_timestamp') or 0
             if 0 < stamp * 1e-9 <= now:
                 received = stamp * 1e-9
+                # Publish -> reception, from the publisher's source timestamp: only meaningful
+                # on a shared clock (same host, or synchronized hosts), so it is reported, not
+                # used for the delay (a clock offset would then drop every command as late).
+                source = info.get('source_timestamp') or 0
+                if source:
+                    self.max_transport_delay = max(self.max_transport_delay,
+                                                   (stamp - source) * 1e-9)
         if not self._started:
             self._started = True
             self._last_input = now
@@ -307,6 +315,7 @@ class DeadtimeRelayNode(Node):
         values.update({'zeros_published': self.zeros_published,
                        'last_delay_s': q.last_delay,
                        'max_delay_error_s': q.max_delay_error,
+                       'max_transport_delay_s': self.max_transport_delay,
                        'late_tolerance_s': self.late_tolerance if self._system_clock()
                        else 'none (sim time)',
                        'input_timeout_s': self.input_timeout,
