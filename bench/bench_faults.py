@@ -165,9 +165,10 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
     pub = bench.node.create_publisher(Float64, 'valve_command', qos('command'))
     bench.status.pop('deadtime_relay', None)
     try:
-        names = lambda: bench.node.get_subscriptions_info_by_topic('valve_command_delayed')  # noqa
-        bench.spin_until(lambda: pub.get_subscription_count() > 0
-                         and any(i.node_name == 'bench_sink' for i in names())
+        def sink_matched():
+            return any(i.node_name == 'bench_sink' for i in
+                       bench.node.get_subscriptions_info_by_topic('valve_command_delayed'))
+        bench.spin_until(lambda: pub.get_subscription_count() > 0 and sink_matched()
                          and 'deadtime_relay' in bench.status, 20.0)
         bench.spin(0.5)
         n = int(rate * seconds)
@@ -191,22 +192,19 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
             else:
                 time.sleep(min(0.0005, max(0.0, t0 + k / rate - time.perf_counter())))
         elapsed = time.perf_counter() - t0
-        # Drain: the relay releases the last commands a deadtime later; wait for its counters
-        # to stop moving (two reports in a row with the same received/released counts).
+        # Drain: the relay releases the last commands a deadtime later; then wait for its
+        # counters to stop moving (two reports in a row with the same counts, queue empty).
         bench.spin(deadtime)
         cpu = _cpu_seconds(relay.pid) - cpu0      # the flood and its release, no idle tail
         during = bench.status.get('deadtime_relay', ('', '', {}))[:2]
-        bench.spin(0.5)
-        last = [None]
-
-        def settled():
-            values = bench.status.get('deadtime_relay', (0, '', {}))[2]
+        last, end = None, time.monotonic() + 30.0
+        while time.monotonic() < end:           # one report period (0.25 s) and more apart
+            bench.spin(0.3)
+            values = bench.status.get('deadtime_relay', ('', '', {}))[2]
             key = (values.get('received'), values.get('released'), values.get('queue_length'))
-            done = key == last[0] and values.get('queue_length') == '0'
-            last[0] = key
-            return done
-        bench.spin_until(lambda: settled() or bench.spin(0.3), 30.0)
-        level, message, values = bench.status.get('deadtime_relay', (0, '', {}))
+            if key == last and key[2] == '0':
+                break
+            last = key
         bench.spin(3.0)                          # the sink reads what it still holds
     finally:
         bench.node.destroy_publisher(pub)
@@ -265,9 +263,8 @@ def print_flood(rows):
               f'{r["dropped_overflow"]:5.0f} {r["released"]:8.0f} {r["sink"]:6d} '
               f'{r["relay_max_delay_error_ms"]:7.2f}ms {r["true_max_delay_error_ms"]:7.2f}ms '
               f'{r["true_p99_delay_error_ms"]:7.2f}ms {r["relay_max_transport_ms"]:7.2f}ms '
-          f'{r["cpu_per_command_us"]:6.0f}us '
-          f'{r["load"]:5.2f}  '
-          f'{r["level"]}: {r["message"][:90]}')
+              f'{r["cpu_per_command_us"]:6.0f}us {r["load"]:5.2f}  '
+              f'{r["level"]}: {r["message"][:90]}')
 
 
 def _settle(bench, target, forces, level, timeout):
