@@ -13,7 +13,7 @@ ROS_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 	AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
 	PYTHONDONTWRITEBYTECODE=1 MPLBACKEND=Agg
 
-.PHONY: all venv test bench experiments bringup readme-params constraints clean
+.PHONY: all venv test test-fast bench experiments bringup docs readme-params faults constraints clean
 
 all: test
 
@@ -31,11 +31,16 @@ test: venv
 	@$(ROS_ENV) $(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
 	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
+FAST := not ros and not slow and not linter and not flake8 and not pep257
+# The edit-test loop: everything but the DDS, slow-simulation and linter tests (seconds).
+test-fast: venv
+	@$(ROS_ENV) $(PY) -m pytest -q -m "$(FAST)" $(PYTEST_ARGS)
+
 bench: venv
 	@$(ROS_ENV) $(PY) -m bench
 
 experiments: venv
-	@$(ROS_ENV) $(PY) -m hydro_force_control.study.experiments all --out out/experiments
+	@$(ROS_ENV) $(PY) -m hydro_force_control.tools.experiments all --out out/experiments
 
 # The closed loop over DDS: three node processes, stabilizer on, 0.3 s software deadtime,
 # the E3 step profile in real time; prints the run's metrics as JSON.
@@ -43,12 +48,10 @@ bringup: venv
 	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --deadtime 0.3; \
 	rc=$$?; $(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
-# Rewrite the README's parameter tables from the code's declarations.
-readme-params: venv
-	@$(PY) -c "import re, pathlib; from hydro_force_control.ros.parameters import \
-	render_parameter_tables as r; p = pathlib.Path('README.md'); s = p.read_text(); \
-	a, b = '<!-- params:start -->', '<!-- params:end -->'; \
-	p.write_text(s[:s.index(a) + len(a)] + '\n' + r().strip() + '\n' + s[s.index(b):])"
+# Rewrite the generated sections of the README and docs/ (parameter and topic tables) from the
+# code's declarations.
+docs readme-params: venv
+	@$(PY) -m hydro_force_control.tools.docs
 
 constraints:
 	rm -rf /tmp/hfc_constraints_venv && $(PYTHON) -m venv /tmp/hfc_constraints_venv

@@ -313,7 +313,7 @@ def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
     commands in flight are spent and its largest change in the second after, and (``trace``)
     the plant's ``~/truth`` rows (publish time - kill, u_applied, contact_force).
     """
-    from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
+    from hydro_force_control.ros.interfaces import STATE_FIELDS, TRUTH_FIELDS
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64, Float64MultiArray
     u_index, f_index = TRUTH_FIELDS.index('u_applied'), TRUTH_FIELDS.index('contact_force')

@@ -32,6 +32,7 @@ from hydro_force_control.analysis import PAPER_RIG, recommend_proxy_viscosity
 from hydro_force_control.controller import (BRANCH_OFF, ControllerState, energy_window_length,
                                             ForceController, INITIAL_STATE)
 from hydro_force_control.hydraulics import QuasiStaticModel
+from hydro_force_control.spec import check_finite
 
 #: The rig's own deadtime from command to motion (s), paper Sec. 5.2 (Fig. 8).
 RIG_DEADTIME = 0.03
@@ -50,10 +51,7 @@ def _check_inputs(**values):
 
 def _option(name, value, positive=True, upper=math.inf):
     """Return ``value`` as a float, or raise ``ValueError`` naming the option."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value):
-        raise ValueError(f'option {name} must be a finite number, got {value!r}')
-    value = float(value)
+    value = check_finite(f'option {name}', value)
     if positive and not value > 0.0:
         raise ValueError(f'option {name} must be > 0, got {value!r}')
     if not positive and value < 0.0:
@@ -95,8 +93,6 @@ class ProxyLargeBx(ForceController):
     ``T^_d = 0.3 s`` on rubber. Options: ``proxy_viscosity`` (N s/m, skips the rule),
     ``phase_margin_deg``, ``rig_deadtime`` (s), ``hydraulic_stiffness`` (``W_0``, N/m).
     """
-
-    OPTIONS = ('proxy_viscosity', 'phase_margin_deg', 'rig_deadtime', 'hydraulic_stiffness')
 
     def __init__(self, params, model=None, proxy_viscosity=None,
                  phase_margin_deg=DEFAULT_PHASE_MARGIN_DEG, rig_deadtime=RIG_DEADTIME,
@@ -143,8 +139,7 @@ class SmithPredictorProxy:
     ``rig_deadtime`` (s), ``hydraulic_stiffness`` (``W_0``, N/m).
     """
 
-    OPTIONS = ('prediction_stiffness', 'window', 'proxy_viscosity', 'phase_margin_deg',
-               'rig_deadtime', 'hydraulic_stiffness')
+    uses_position = False
 
     def __init__(self, params, model=None, prediction_stiffness=None, window=None,
                  proxy_viscosity=None, phase_margin_deg=DEFAULT_PHASE_MARGIN_DEG,
@@ -235,8 +230,6 @@ class AdmittanceController:
     (N s/m, skips the rule), ``phase_margin_deg``, ``rig_deadtime`` (s).
     """
 
-    OPTIONS = ('position_gain', 'crossover_fraction', 'proxy_viscosity', 'phase_margin_deg',
-               'rig_deadtime')
     #: ``simulation.simulate`` passes the encoder position as the 4th argument of ``step``.
     uses_position = True
 
@@ -341,8 +334,7 @@ class PIForceController:
     ``rig_deadtime`` (s).
     """
 
-    OPTIONS = ('proportional_gain', 'integral_gain', 'operating_force',
-               'closed_loop_time_constant', 'rig_deadtime')
+    uses_position = False
 
     def __init__(self, params, model=None, proportional_gain=None, integral_gain=None,
                  operating_force=450.0, closed_loop_time_constant=None,

@@ -17,8 +17,11 @@ from dataclasses import fields, is_dataclass, replace
 import math
 from typing import NamedTuple
 
+from hydro_force_control.algorithms import ALGORITHMS
+from hydro_force_control.control_loop import ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.text import markdown_table
 
 INF = math.inf
 
@@ -63,12 +66,14 @@ def dataclass_specs(instance, prefix=''):
         if kind is int and isinstance(f.default, float):
             kind = float
         md = f.metadata
-        lo, hi = md.get('min'), md.get('max')
+        numeric = kind in (int, float)     # a range means nothing for a bool or a string
+        lo, hi = (md.get('min'), md.get('max')) if numeric else (None, None)
         specs.append(ParamSpec(
             name=prefix + f.name, type=kind, default=kind(value) if kind is float else value,
             description=md['description'], unit=md.get('unit', ''),
             min=-INF if lo is None else lo, max=INF if hi is None else hi,
-            min_open=md.get('min_open', False), source=type(instance).__name__))
+            min_open=numeric and md.get('min_open', False),
+            read_only=md.get('read_only', False), source=type(instance).__name__))
     return specs
 
 
@@ -103,44 +108,15 @@ def wiring(name, default, description, unit='', lo=-INF, hi=INF, lo_open=False,
                      read_only, '')
 
 
-# --------------------------------------------------------------------------- QoS and topics
-# Quality of service per topic class (see docs/ros.md). The plant *publishes* sensors reliably:
-# a reliable writer also reaches best-effort readers, and lockstep needs no sample lost. The
-# controller reads sensors best effort (like any sensor driver) except in lockstep.
-QOS = {
-    'sensor': {'reliability': 'best_effort', 'depth': 5},
-    'sensor_publisher': {'reliability': 'reliable', 'depth': 5},
-    'sensor_lockstep': {'reliability': 'reliable', 'depth': 10},
-    # Commands: reliable; depth 10 so a relay never loses a sample when two arrive in one wake.
-    'command': {'reliability': 'reliable', 'depth': 10},
-    # Volatile: matches both volatile and transient-local publishers (ros2 topic pub).
-    'target': {'reliability': 'reliable', 'depth': 1},
-    'state': {'reliability': 'reliable', 'depth': 10},
-    'clock': {'reliability': 'reliable', 'depth': 10},
-}
-
-# Layout of the controller's ``~/state`` topic (std_msgs/Float64MultiArray, this order; the
-# labels are also in ``layout.dim[0].label``). ``branch``: 0 off, +1 push, -1 retreat.
-STATE_FIELDS = ('t', 'f_d', 'f', 'u', 'v', 'v_x_raw', 'v_x', 'V_RE', 'V_D', 'branch',
-                'bound_min', 'bound_max', 'limited', 'active', 'armed')
-BRANCH_CODES = {'off': 0.0, 'push': 1.0, 'retreat': -1.0}
-
-# Layout of the plant's ``~/truth`` topic (std_msgs/Float64MultiArray).
-TRUTH_FIELDS = ('t', 'hydraulic_force', 'contact_force', 'position', 'velocity', 'in_contact',
-                'spool', 'pump_pressure', 'head_pressure', 'rod_pressure', 'at_relief',
-                'u_applied')
-
 # --------------------------------------------------------------------------- node tables
 _CONTROLLER_DEFAULTS = ControllerParams()
 
+#: Parameters every rclpy node has (not the package's): allowed in params files and bags.
+IGNORED_ROS_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+
+# The controller node's own rows; the control loop's settings (sensor_timeout, lockstep,
+# plausibility bounds, ...) come from LoopSettings like the physical parameters.
 CONTROLLER_WIRING = [
-    wiring('sensor_timeout', 0.1, 'Pressure/encoder data older than this (or absent) -> u = 0 '
-           'and ERROR on /diagnostics', 's', 0.0, 10.0, lo_open=True),
-    wiring('start_armed', True, 'Armed at startup (else wait for ~/enable true)',
-           read_only=True),
-    wiring('lockstep', False, 'Lockstep: step once per complete sensor set stamped by the '
-           'plant (deterministic replay with use_sim_time) instead of on the timer',
-           read_only=True),
     wiring('target_scenario', '', 'Scenario YAML whose target profile and start_time replace '
            'the target_force topic (evaluated at node time; for lockstep replays)',
            read_only=True),
@@ -149,6 +125,23 @@ CONTROLLER_WIRING = [
     wiring('warn_throttle', 1.0, 'Minimum interval between repeated warnings', 's', 0.0,
            3600.0),
 ]
+
+
+def algorithm_option_specs():
+    """
+    Return one row per option of every registered algorithm: ``<algorithm>.<option>``.
+
+    The default NaN means "not set": the algorithm's own default or tuning rule applies. Only
+    the options of the selected ``algorithm`` may be set (the node refuses others).
+    """
+    rows = []
+    for name, entry in ALGORITHMS.items():
+        for option, (unit, text) in entry.options.items():
+            rows.append(ParamSpec(f'{name}.{option}', float, math.nan,
+                                  f'{text} (algorithm {name!r}; NaN: not set)', unit,
+                                  read_only=True, source=f'algorithm:{name}'))
+    return rows
+
 
 RELAY_WIRING = [
     # The paper's experiments add a 0.3 s software deadtime (Sec. 5.2), the value the
@@ -180,9 +173,9 @@ RELAY_WIRING = [
            lo_open=True, read_only=True),
 ]
 
+# The plant's wiring rows; plant_specs() puts the ``preset`` selector (built from the preset
+# mapping when called) and ``environment`` first.
 PLANT_WIRING = [
-    wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
-           '(paper_lab, ideal)', read_only=True),
     wiring('sensor_rate', 100.0, 'Rate of the pressure and joint_states messages in real time',
            'Hz', 0.0, 10000.0, lo_open=True, read_only=True),
     # The valve amplifier's command watchdog (docs/safety.md): 0.1 s = 10 controller periods,
@@ -210,10 +203,55 @@ PLANT_WIRING = [
 
 
 def controller_specs():
-    """Return the controller node's rows: ControllerParams, ``actuator.*``, then wiring."""
+    """
+    Return the controller node's rows.
+
+    ControllerParams, ``actuator.*`` (ActuatorParams), the control loop's LoopSettings, the
+    node's own wiring, then the algorithms' options.
+    """
     return (dataclass_specs(_CONTROLLER_DEFAULTS) + dataclass_specs(ActuatorParams(),
                                                                     'actuator.')
-            + CONTROLLER_WIRING)
+            + dataclass_specs(LoopSettings()) + CONTROLLER_WIRING + algorithm_option_specs())
+
+
+class ControllerConfig(NamedTuple):
+    """Everything the controller node's parameters configure."""
+
+    controller: ControllerParams
+    actuator: ActuatorParams
+    loop: LoopSettings
+    options: dict
+    wiring: dict
+
+
+def build_controller_config(values):
+    """Return the :class:`ControllerConfig` of ``{parameter: value}``; ValueError if invalid."""
+    loop = dataclass_from_values(LoopSettings(), values)
+    options = {}
+    for name in _OPTION_NAMES:
+        value = values[name]
+        if isinstance(value, float) and math.isnan(value):
+            continue
+        algorithm, option = name.split('.', 1)
+        if algorithm != loop.algorithm:
+            raise ValueError(f'{name} is set but algorithm is {loop.algorithm!r}')
+        options[option] = value
+    cfg = ControllerConfig(
+        controller=dataclass_from_values(ControllerParams(), values),
+        actuator=dataclass_from_values(ActuatorParams(), values, 'actuator.'),
+        loop=loop, options=options, wiring={k: values[k] for k in _CONTROLLER_WIRING_NAMES})
+    loop.check_against(cfg.actuator)
+    return cfg
+
+
+def make_loop(cfg, start_time=-math.inf, profile=None):
+    """Return the :class:`ControlLoop` a :class:`ControllerConfig` describes."""
+    return ControlLoop(cfg.controller, cfg.actuator, cfg.loop, cfg.options,
+                       start_time=start_time, profile=profile)
+
+
+_CONTROLLER_WIRING_NAMES = tuple(s.name for s in CONTROLLER_WIRING)
+_OPTION_NAMES = tuple(s.name for s in algorithm_option_specs())
 
 
 def relay_specs():
@@ -221,22 +259,22 @@ def relay_specs():
     return list(RELAY_WIRING)
 
 
-PLANT_SELECTORS = ('preset', 'environment')
-
-
 def plant_specs(preset='paper_lab', environment='rubber'):
     """
     Return the plant node's rows: ``preset``, ``environment``, the preset's fields, wiring.
 
     ``preset`` and ``environment`` (the PlantParams field) select the defaults of every other
-    row, so they are read-only and declared first.
+    row, so they are read-only and declared first. The ``preset`` description lists the keys of
+    ``sim.plant.PRESETS`` as they are when this is called.
     """
-    from hydro_force_control.sim.plant import PlantParams
+    from hydro_force_control.sim.plant import PlantParams, PRESETS
     rows = dataclass_specs(PlantParams.preset(preset, environment=environment))
-    selectors = [PLANT_WIRING[0]] + [
+    selector = wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
+                      f"({', '.join(PRESETS)})", read_only=True)
+    selectors = [selector] + [
         s._replace(read_only=True, description=s.description + '; selects the preset defaults')
         for s in rows if s.name == 'environment']
-    return selectors + [s for s in rows if s.name != 'environment'] + PLANT_WIRING[1:]
+    return selectors + [s for s in rows if s.name != 'environment'] + PLANT_WIRING
 
 
 NODE_SPECS = {
@@ -270,14 +308,10 @@ _TYPE_NAMES = {float: 'double', int: 'integer', bool: 'bool', str: 'string'}
 
 def render_parameter_table(specs):
     """Return one markdown table of ``specs``."""
-    lines = ['| Parameter | Type | Default | Range | Unit | Description |',
-             '|---|---|---|---|---|---|']
-    for s in specs:
-        notes = ' (read-only)' if s.read_only else ''
-        unit = '' if s.unit in ('', '1') else s.unit
-        lines.append(f'| `{s.name}` | {_TYPE_NAMES[s.type]} | {_fmt(s.default)} | {_range(s)} '
-                     f'| {unit} | {s.description}{notes} |')
-    return '\n'.join(lines)
+    rows = [(f'`{s.name}`', _TYPE_NAMES[s.type], _fmt(s.default), _range(s),
+             '' if s.unit in ('', '1') else s.unit,
+             s.description + (' (read-only)' if s.read_only else '')) for s in specs]
+    return markdown_table(('Parameter', 'Type', 'Default', 'Range', 'Unit', 'Description'), rows)
 
 
 def render_parameter_tables():

@@ -31,26 +31,17 @@ import sys
 import tempfile
 import time
 
-from hydro_force_control.bag.bagio import BagError
+from hydro_force_control.bag import BagError
+from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.ros.interfaces import RECORD_REQUIRED, TRUTH_FIELDS
 from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
-                                           ros_arguments)
-from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
+                                               ros_arguments)
+from hydro_force_control.ros.parameters import dataclass_specs
 import yaml
 
 
 class BringupError(Exception):
     """The graph could not be started or did not run as asked."""
-
-
-def _dataclass_values(obj, prefix=''):
-    out = {}
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if hasattr(value, '__dataclass_fields__'):
-            out.update(_dataclass_values(value, prefix + f.name + '.'))
-        elif isinstance(value, (bool, int, float, str)):
-            out[prefix + f.name] = value
-    return out
 
 
 def _target_spec(profile):
@@ -68,15 +59,20 @@ def scenario_params_files(scenario, directory, lockstep):
     dataclasses (the same values ``simulate()`` uses).
     """
     directory = Path(directory)
-    controller = _dataclass_values(scenario.controller)
-    controller.update(_dataclass_values(scenario.actuator, 'actuator.'))
+    # The nodes' own rows, typed as they declare them (a float field is written as a float).
+    controller = {s.name: s.default for s in dataclass_specs(scenario.controller)
+                  + dataclass_specs(scenario.actuator, 'actuator.')}
+    # The scenario's algorithm and its options (``<algorithm>.<option>``, doubles).
+    controller['algorithm'] = scenario.algorithm
+    controller.update({f'{scenario.algorithm}.{k}': float(v)
+                       for k, v in scenario.algorithm_options})
     if lockstep:
         target_file = directory / 'target_scenario.yaml'
         target_file.write_text(yaml.safe_dump({'scenario': {
             'target': _target_spec(scenario.target), 'start_time': scenario.start_time,
             'duration': scenario.duration}}))
         controller['target_scenario'] = str(target_file)
-    plant = _dataclass_values(scenario.plant)
+    plant = {s.name: s.default for s in dataclass_specs(scenario.plant)}
     plant.update(lockstep_period=scenario.controller.period,
                  lockstep_duration=float(scenario.duration), lockstep_autostart=not lockstep)
     relay = {'deadtime': float(scenario.deadtime), 'period': scenario.controller.period}
@@ -106,14 +102,9 @@ def start_nodes(arguments, extra_files=None, log_dir=None):
     return procs
 
 
-# Topics a recording must have subscribed before a run starts (the rest join when they can).
-RECORD_REQUIRED = ('/head_pressure', '/rod_pressure', '/joint_states', '/valve_command',
-                   '/valve_command_delayed', '/controller/state', '/plant/truth')
-
-
 def start_recorder(directory, log_dir=None):
     """Start ``bag record -o directory`` (the package's topics) as a child process."""
-    from hydro_force_control.bag.bagio import check_output_dir
+    from hydro_force_control.bag.storage import check_output_dir
     check_output_dir(directory)
     out = open(Path(log_dir) / 'bag_record.log', 'w') if log_dir is not None else None
     proc = subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', 'record',
@@ -386,7 +377,7 @@ def main(argv=None):
     scenario = None
     try:
         if args.scenario:
-            from hydro_force_control.sim.simulation import Scenario
+            from hydro_force_control.sim.scenario import Scenario
             scenario = Scenario.from_yaml(args.scenario)
             if args.deadtime:
                 scenario = replace(scenario, deadtime=float(args.deadtime))

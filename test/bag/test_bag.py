@@ -10,16 +10,21 @@ import json
 import os
 from pathlib import Path
 import shutil
+import sys
 
-from hydro_force_control.bag import bagio
-from hydro_force_control.ros.parameters import BRANCH_CODES, STATE_FIELDS
+from hydro_force_control.bag import BagError, recording, replay, storage
+from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.controller import BRANCH_CODES
+from hydro_force_control.ros import interfaces
 from hydro_force_control.sensing import gauge_to_absolute
-from hydro_force_control.sim.simulation import Scenario, simulate, TargetProfile
+from hydro_force_control.sim.scenario import Scenario
+from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.target import TargetProfile
 from hydro_force_control.tools import bag
 import numpy as np
 import pytest
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
-from rosbags.interfaces import QosTime
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
@@ -28,13 +33,18 @@ TS = get_typestore(Stores.ROS2_JAZZY)
 INF = QosTime(9223372036, 854775807)
 RELIABLE = Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE, INF,
                INF, QosLiveliness.AUTOMATIC, INF, False)
-PACKAGE_TYPES = sorted(set(bagio.PACKAGE_TOPICS.values()) | {'rosgraph_msgs/msg/Clock'})
+PACKAGE_TYPES = sorted(set(interfaces.PACKAGE_TOPICS.values()) | {'rosgraph_msgs/msg/Clock'})
 
 
 def installed_json_hash(msgtype):
-    """Read the hash straight from the Jazzy wheel's type description file."""
+    """Read the hash straight from the installed type description file (wheel or Jazzy)."""
     pkg, _, name = msgtype.partition('/msg/')
-    path = ROOT / '.venv' / 'share' / pkg / 'msg' / f'{name}.json'
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+    try:
+        share = Path(get_package_share_directory(pkg))
+    except (PackageNotFoundError, OSError):   # wheels: share/ under the environment prefix
+        share = Path(sys.prefix) / 'share' / pkg
+    path = share / 'msg' / f'{name}.json'
     data = json.loads(path.read_text())
     return next(h['hash_string'] for h in data['type_hashes'] if h['type_name'] == msgtype)
 
@@ -70,13 +80,13 @@ def write_bag(path, trace, t0_ns=1_000_000_000, with_state=True, params=None):
     period_ns = 10_000_000
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         if params is not None:
-            w.set_custom_data(bagio.PARAMS_KEY, json.dumps(params))
+            w.set_custom_data(storage.PARAMS_KEY, json.dumps(params))
         conns = {}
         for topic in ('/head_pressure', '/rod_pressure', '/joint_states', '/target_force',
                       '/controller/state', '/valve_command'):
             if not with_state and topic in ('/controller/state', '/valve_command'):
                 continue
-            conns[topic] = w.add_connection(topic, bagio.PACKAGE_TOPICS[topic], typestore=TS,
+            conns[topic] = w.add_connection(topic, interfaces.PACKAGE_TOPICS[topic], typestore=TS,
                                             offered_qos_profiles=[RELIABLE])
         for k in range(len(trace)):
             # Sensors half a period before cycle k (the order a node sees them in).
@@ -116,15 +126,15 @@ def sim_bag(tmp_path_factory):
 
 @pytest.mark.parametrize('msgtype', PACKAGE_TYPES)
 def test_installed_type_hashes_equal_the_rosbags_rihs01_computation(msgtype):
-    assert bagio.installed_type_hash(msgtype) == installed_json_hash(msgtype)
+    assert storage.installed_type_hash(msgtype) == installed_json_hash(msgtype)
     assert TS.hash_rihs01(msgtype) == installed_json_hash(msgtype)
 
 
 def test_state_replay_of_a_simulated_run_reproduces_its_commands_bit_for_bit(sim_bag):
     path, trace, scenario = sim_bag
-    rec = bagio.Recording(path)
-    config = bagio.ReplayConfig(scenario.controller, scenario.actuator)
-    result = bagio.replay_state(rec, config)
+    rec = recording.Recording(path)
+    config = replay.ReplayConfig(scenario.controller, scenario.actuator)
+    result = replay.replay_state(rec, config)
     # Same inputs (CDR carries the doubles exactly), same arithmetic: identical doubles.
     np.testing.assert_array_equal(result.u, trace.u_cmd)
     np.testing.assert_array_equal(result.v_x, trace.v_x)
@@ -133,9 +143,9 @@ def test_state_replay_of_a_simulated_run_reproduces_its_commands_bit_for_bit(sim
 
 def test_sensor_replay_of_a_simulated_run_reproduces_its_commands(sim_bag):
     path, trace, scenario = sim_bag
-    rec = bagio.Recording(path)
-    config = bagio.ReplayConfig(scenario.controller, scenario.actuator)
-    result = bagio.replay_sensors(rec, config)
+    rec = recording.Recording(path)
+    config = replay.ReplayConfig(scenario.controller, scenario.actuator)
+    result = replay.replay_sensors(rec, config)
     active = trace.active
     # The force goes through absolute FluidPressure ((p + 101325) - 101325: ~1e-13 N) and the
     # velocity is differenced over integer-nanosecond stamps (~1e-16 relative).
@@ -154,7 +164,7 @@ def test_replay_command_writes_csv_bag_metrics_plot_and_other_viscosity_differs(
                                                'replay.png'}
     with Reader(out / 'bag') as r:
         topics = {c.topic: c.msgcount for c in r.connections}
-    assert topics[bagio.REPLAY_COMMAND_TOPIC] == len(trace) == topics['/valve_command']
+    assert topics[replay.REPLAY_COMMAND_TOPIC] == len(trace) == topics['/valve_command']
     params = tmp_path / 'viscous.yaml'
     params.write_text('controller:\n  ros__parameters:\n    proxy_viscosity: 40000.0\n')
     out2 = tmp_path / 'viscous'
@@ -178,7 +188,7 @@ def test_plot_and_export_of_a_bag(sim_bag, tmp_path):
 
 def test_reindex_recovers_the_flushed_part_of_a_killed_writers_bag(tmp_path):
     path = tmp_path / 'killed'
-    w = bagio.BagWriter(path)
+    w = storage.BagWriter(path)
     w.add_topic('/target_force', 'std_msgs/msg/Float64', [RELIABLE])
     for k in range(150):
         data = serialize('std_msgs/msg/Float64', data=float(k))
@@ -190,9 +200,9 @@ def test_reindex_recovers_the_flushed_part_of_a_killed_writers_bag(tmp_path):
     dead = tmp_path / 'dead'
     shutil.copytree(path, dead)
     assert not (dead / 'metadata.yaml').exists()
-    with pytest.raises(bagio.BagError, match='reindex'):
-        bagio.open_reader(dead)
-    assert bagio.reindex(dead) == {'/target_force': 100}
+    with pytest.raises(BagError, match='reindex'):
+        storage.open_reader(dead)
+    assert storage.reindex(dead) == {'/target_force': 100}
     with Reader(dead) as r:
         values = [TS.deserialize_cdr(d, c.msgtype).data for c, _, d in r.messages()]
         assert r.connections[0].ext.offered_qos_profiles == [RELIABLE]
@@ -257,7 +267,7 @@ def test_bags_without_the_needed_topics_or_with_unknown_types_are_refused(tmp_pa
 
 def test_writer_metadata_is_version_9_mcap_with_installed_hashes(tmp_path):
     path = tmp_path / 'meta'
-    w = bagio.BagWriter(path, custom_data={'k': 'v'})
+    w = storage.BagWriter(path, custom_data={'k': 'v'})
     w.add_topic('/head_pressure', 'sensor_msgs/msg/FluidPressure', [RELIABLE])
     w.write('/head_pressure', 5, serialize('sensor_msgs/msg/FluidPressure', header=header(5),
                                            fluid_pressure=1.0, variance=0.0))
@@ -270,3 +280,51 @@ def test_writer_metadata_is_version_9_mcap_with_installed_hashes(tmp_path):
     meta = info['topics_with_message_count'][0]['topic_metadata']
     assert meta['type_description_hash'] == installed_json_hash('sensor_msgs/msg/FluidPressure')
     assert meta['offered_qos_profiles'][0]['reliability'] == 'reliable'
+
+
+def test_replay_reads_values_as_ros_does_and_lists_the_overrides(sim_bag, tmp_path):
+    path, _, _ = sim_bag
+    runs = {}
+    for label, args in (('plain', ['-p', 'proxy_viscosity:=30000.0']),
+                        ('exponent', ['-p', 'proxy_viscosity:=3.0e4'])):
+        out = tmp_path / label
+        assert bag.main(['replay', str(path), *args, '--out', str(out)]) == 0
+        runs[label] = json.loads((out / 'metrics.json').read_text())
+    assert runs['exponent']['proxy_viscosity'] == 30000.0
+    assert runs['exponent']['max_abs_du'] == runs['plain']['max_abs_du'] > 1e-3
+    assert runs['exponent']['overrides'] == {'proxy_viscosity': 30000.0}
+    assert '-p proxy_viscosity:=30000.0' in runs['exponent']['parameters']
+    params = tmp_path / 'exp.yaml'
+    params.write_text('controller:\n  ros__parameters:\n    proxy_viscosity: 3.0e4\n')
+    out = tmp_path / 'file'
+    assert bag.main(['replay', str(path), '--params', str(params), '--out', str(out)]) == 0
+    assert json.loads((out / 'metrics.json').read_text())['max_abs_du'] == \
+        runs['plain']['max_abs_du']
+
+
+def test_replay_refuses_an_unknown_parameter_naming_the_closest(sim_bag, tmp_path, capsys):
+    path, _, _ = sim_bag
+    assert bag.main(['replay', str(path), '-p', 'proxy_viscocity:=3.0e4', '--out',
+                     str(tmp_path / 'x')]) == 2
+    err = capsys.readouterr().err
+    assert 'unknown controller parameter proxy_viscocity (did you mean proxy_viscosity?)' \
+        in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('blocked', ['rosbags', 'mcap'])
+def test_bag_without_its_dependencies_says_what_to_install(tmp_path, blocked):
+    code = ('import importlib.abc, sys\n'
+            'class B(importlib.abc.MetaPathFinder):\n'
+            '    def find_spec(self, name, path=None, target=None):\n'
+            f'        if name.split(".")[0] == {blocked!r}:\n'
+            '            raise ImportError(name=name)\n'
+            'sys.meta_path.insert(0, B())\n'
+            'from hydro_force_control.tools import bag\n'
+            f'sys.exit(bag.main(["reindex", {str(tmp_path)!r}]))\n')
+    import subprocess
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.count('\n') == 1 and 'Traceback' not in result.stderr
+    assert f'{blocked} is not installed' in result.stderr and 'pip install rosbags' in \
+        result.stderr

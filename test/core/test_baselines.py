@@ -5,13 +5,14 @@ import math
 
 from hydro_force_control.algorithms import ALGORITHMS, make_controller
 from hydro_force_control.analysis import PAPER_RIG, recommend_proxy_viscosity
-from hydro_force_control.baselines import (AdmittanceController, PIForceController,
-                                           ProxyLargeBx, RIG_DEADTIME, SmithPredictorProxy,
-                                           valve_velocity_gain)
+from hydro_force_control.baselines import (AdmittanceController, PIForceController, ProxyLargeBx,
+                                           RIG_DEADTIME, SmithPredictorProxy, valve_velocity_gain)
 from hydro_force_control.controller import BRANCH_OFF, ControllerParams, ForceController
 from hydro_force_control.hydraulics import QuasiStaticModel
+from hydro_force_control.sim.scenario import Scenario
+from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.study.metrics import evaluate
-from hydro_force_control.sim.simulation import Scenario, simulate, TargetProfile
+from hydro_force_control.target import TargetProfile
 import pytest
 
 MODEL = QuasiStaticModel()
@@ -244,3 +245,16 @@ def test_each_baseline_settles_on_a_short_rubber_scenario_without_deadtime(name)
     assert m['settling_time_max'] < 4.0
     assert m['steady_rms_max'] < 15.0 and m['steady_bias_max_abs'] < 10.0
     assert m['relief_fraction'] == 0.0
+
+
+@pytest.mark.parametrize('name', sorted(ALGORITHMS))
+def test_every_registered_algorithm_satisfies_the_protocol(name):
+    import inspect
+    from hydro_force_control.algorithms import Algorithm
+    entry = ALGORITHMS[name]
+    assert isinstance(make_controller(name, params(), MODEL), Algorithm)
+    # The registry's options are exactly the class's keyword options (no drift between them).
+    accepted = set(inspect.signature(entry.cls.__init__).parameters) - {'self', 'params',
+                                                                        'model'}
+    assert set(entry.options) == accepted
+    assert all(unit and text for unit, text in entry.options.values())

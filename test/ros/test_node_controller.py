@@ -6,10 +6,10 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.ros.nodes.controller_node import ControllerNode
-from hydro_force_control.ros.parameters import STATE_FIELDS
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import pytest
 from rclpy.parameter import Parameter
@@ -102,17 +102,17 @@ def test_runtime_changes_are_validated_with_a_reason_and_applied_at_a_cycle(ros)
     assert not node.set_parameters([Parameter('actuator.u_b', value=1.5)])[0].successful
     assert not node.set_parameters([Parameter('proxy_mass', value=math.nan)])[0].successful
     assert not node.set_parameters([Parameter('lockstep', value=True)])[0].successful  # read-only
-    assert node.controller.params == ControllerParams()
-    controller = node.controller
+    assert node.loop.algorithm.params == ControllerParams()
+    controller = node.loop.algorithm
     ok = node.set_parameters([Parameter('estimated_deadtime', value=0.5),
                               Parameter('actuator.A_h', value=9e-4)])[0]
     assert ok.successful, ok.reason
-    assert node.controller.params.estimated_deadtime == 0.3     # not before the cycle
+    assert node.loop.algorithm.params.estimated_deadtime == 0.3     # not before the cycle
     ros.spin_for(0.05)
-    assert node.controller is controller     # same object: proxy and energy history kept
-    assert node.controller.params.estimated_deadtime == 0.5
-    assert node.controller.params.window_length == 50
-    assert node.actuator.A_h == 9e-4 and node.controller.model.params.A_h == 9e-4
+    assert node.loop.algorithm is controller     # same object: proxy and energy history kept
+    assert node.loop.algorithm.params.estimated_deadtime == 0.5
+    assert node.loop.algorithm.params.window_length == 50
+    assert node.loop.actuator.A_h == 9e-4 and node.loop.algorithm.model.params.A_h == 9e-4
     # use_sim_time belongs to rclpy: the callback must not refuse it.
     assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
 
@@ -168,10 +168,11 @@ def test_non_finite_messages_are_dropped(ros):
     rig.p_head = math.nan
     rig.wait_matched()
     rig.target(math.inf)
-    assert ros.spin_until(lambda: rig.node._dropped > 5 and len(rig.commands) > 5, 3.0)
+    counts = rig.node.loop.counts
+    assert ros.spin_until(lambda: counts['dropped_messages'] > 5 and len(rig.commands) > 5, 3.0)
     assert all(u == 0.0 for u in rig.commands)      # head pressure never valid: stale
-    assert rig.node._f_d == 0.0
-    assert 'head_pressure' in rig.node.supervisor.stale(rig.node._now())
+    assert rig.node.loop.f_d == 0.0
+    assert 'head_pressure' in rig.node.loop.supervisor.stale(rig.node._now())
 
 
 def test_target_outside_force_limits_is_clamped(ros):
@@ -179,10 +180,10 @@ def test_target_outside_force_limits_is_clamped(ros):
     rig.wait_matched()
     rig.target(1e6)
     lo, hi = QuasiStaticModel().force_limits()
-    assert ros.spin_until(lambda: rig.node._f_d == hi, 3.0)
+    assert ros.spin_until(lambda: rig.node.loop.f_d == hi, 3.0)
     rig.target(-1e6)
-    assert ros.spin_until(lambda: rig.node._f_d == lo, 3.0)
-    assert rig.node._clamped == 2
+    assert ros.spin_until(lambda: rig.node.loop.f_d == lo, 3.0)
+    assert rig.node.loop.counts['clamped_targets'] == 2
 
 
 def test_enable_service_disarms_to_zero_and_rearms(ros):
@@ -193,7 +194,7 @@ def test_enable_service_disarms_to_zero_and_rearms(ros):
     future = rig.enable.call_async(SetBool.Request(data=False))
     assert ros.spin_until(future.done, 3.0) and future.result().success
     ros.spin_for(0.05)
-    assert rig.commands[-1] == 0.0 and not rig.node.supervisor.armed
+    assert rig.commands[-1] == 0.0 and not rig.node.loop.supervisor.armed
     assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.WARN, 1.0)
     future = rig.enable.call_async(SetBool.Request(data=True))
     assert ros.spin_until(future.done, 3.0)
@@ -250,3 +251,111 @@ def test_qos_event_handlers_are_replaced_by_a_periodic_incompatibility_check(ros
     ros.spin_for(0.2)
     watch.check()
     assert watch.incompatible == 1      # reported once, and only the incompatible pair
+
+
+# ---------------------------------------------------------------- fail-safe (fault campaign)
+def test_joint_states_of_another_joint_are_dropped_and_the_valve_stays_closed(ros):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    feed = rig._feed
+
+    def wrong_joint():
+        # The fault campaign's ['boom_swing', 'cylinder']-order mistake, minus the cylinder.
+        feed()
+        j = JointState(name=['boom_swing', 'stick'], position=[0.5, 0.2])
+        j.header.stamp = rig.io.get_clock().now().to_msg()
+        rig.pub_j.publish(j)
+    rig.position = math.nan          # the right joint disappears (dropped as non-finite)
+    rig.io.create_timer(0.01, wrong_joint)
+    counts = rig.node.loop.counts
+    assert ros.spin_until(lambda: counts['wrong_joint_messages'] > 5, 3.0)
+    assert ros.spin_until(lambda: rig.commands[-1] == 0.0, 2.0)
+    assert ros.spin_until(lambda: any(d.level == DiagnosticStatus.ERROR and 'joint_states'
+                                      in d.message for d in rig.diagnostics), 3.0)
+
+
+def test_an_implausible_pressure_closes_the_valve_with_an_error_naming_it(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.2})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    rig.p_head = -ATMOSPHERIC_PRESSURE       # a broken wire: 0 Pa absolute
+    assert ros.spin_until(lambda: rig.commands[-1] == 0.0, 2.0)
+    assert ros.spin_until(lambda: any(
+        d.level == DiagnosticStatus.ERROR and 'head_pressure' in d.message
+        and '0 Pa below the plausible minimum' in d.message for d in rig.diagnostics), 3.0)
+    assert rig.node.loop.counts['implausible_samples'] > 5
+    values = {kv.key: kv.value for kv in rig.diagnostics[-1].values}
+    assert int(values['implausible_samples']) > 5
+
+
+def test_a_second_commander_on_valve_command_closes_the_valve_until_it_leaves(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.1})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    intruder = ros.node('second_controller')
+    pub = intruder.create_publisher(Float64, 'valve_command', RELIABLE)
+    assert ros.spin_until(lambda: rig.node.loop.supervisor.interlock, 5.0)
+    assert 'another publisher on valve_command: /second_controller' in \
+        rig.node.loop.supervisor.interlock
+    ros.spin_for(0.05)               # a command published before the check is still in flight
+    mark = len(rig.commands)
+    ros.spin_for(0.2)
+    assert rig.commands[mark:] and all(u == 0.0 for u in rig.commands[mark:])
+    assert any(d.level == DiagnosticStatus.ERROR and 'second_controller' in d.message
+               for d in rig.diagnostics)
+    intruder.destroy_publisher(pub)
+    assert ros.spin_until(lambda: not rig.node.loop.supervisor.interlock, 5.0)
+    assert ros.spin_until(lambda: rig.commands[-1] > 0.0, 3.0)
+
+
+def test_a_command_with_no_subscriber_is_reported(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.1})
+    rig.wait_matched()
+    assert ros.spin_until(lambda: rig.diagnostics and not rig.node._no_subscriber, 3.0)
+    # The test node is the only subscriber of valve_command: remove it.
+    for sub in list(rig.io.subscriptions):
+        if sub.topic_name == '/valve_command':
+            rig.io.destroy_subscription(sub)
+    assert ros.spin_until(lambda: rig.node._no_subscriber, 5.0)
+    assert ros.spin_until(lambda: any('no subscriber' in d.message
+                                      for d in rig.diagnostics), 3.0)
+
+
+@pytest.mark.parametrize('overrides, match', [
+    ({'algorithm': 'lqr'}, 'algorithm must be one of'),
+    ({'smith.window': 0.2}, "smith.window is set but algorithm is 'paper'"),
+    ({'algorithm': 'pi', 'pi.integral_gain': -1.0}, 'integral_gain must be >= 0'),
+])
+def test_algorithm_and_options_are_validated_at_start(ros, overrides, match):
+    from hydro_force_control.ros.nodes.common import ConfigError
+    with pytest.raises(ConfigError, match=match):
+        Rig(ros, overrides)
+
+
+def test_a_baseline_runs_on_the_node_by_name(ros):
+    rig = Rig(ros, {'algorithm': 'pi', 'pi.operating_force': 300.0})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    assert type(rig.node.loop.algorithm).__name__ == 'PIForceController'
+
+
+def test_the_end_of_a_closed_valve_and_applied_parameters_are_logged(ros, capfd):
+    rig = Rig(ros)
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 3.0)
+    rig.feeding = False
+    assert ros.spin_until(lambda: rig.commands[-1] == 0.0, 2.0)
+    rig.feeding = True
+    assert ros.spin_until(lambda: rig.commands[-1] > 0.0, 2.0)
+    rig.node.set_parameters([Parameter('estimated_deadtime', value=0.5)])
+    ros.spin_for(0.1)
+    err = capfd.readouterr().err
+    assert 'valve closed (u = 0): stale or absent sensor data' in err
+    assert 'control resumed (the valve closed until now: stale or absent sensor data' in err
+    assert 'parameters applied at a cycle boundary: estimated_deadtime = 0.5' in err

@@ -14,9 +14,9 @@ import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from hydro_force_control.ros.interfaces import STATE_FIELDS, TRUTH_FIELDS
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 from hydro_force_control.ros.nodes.plant_node import PlantNode
-from hydro_force_control.ros.parameters import STATE_FIELDS, TRUTH_FIELDS
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy

@@ -2,12 +2,22 @@
 
 import math
 
-from hydro_force_control.study import compare
-from hydro_force_control.study.experiments import main as experiments_main
 from hydro_force_control.sim.plant import PlantParams
+from hydro_force_control.study import compare
+from hydro_force_control.tools.experiments import main as experiments_main
 import pytest
 
 ALL_CONTROLLERS = ('paper (36)', 'paper (13)', 'proxy large B_x', 'smith', 'admittance', 'pi')
+
+
+def test_every_registered_algorithm_takes_part(monkeypatch):
+    from hydro_force_control import algorithms
+    entry = algorithms.ALGORITHMS['pi']
+    monkeypatch.setitem(algorithms.ALGORITHMS, 'pi_copy', entry)
+    config = compare.load_config(quick=True)
+    labels = [c['label'] for c in config['controllers']]
+    assert labels == list(ALL_CONTROLLERS) + ['pi_copy']
+    assert {c.controller for c in compare.build_cases(config)} == {*ALL_CONTROLLERS, 'pi_copy'}
 
 
 @pytest.fixture(scope='module')

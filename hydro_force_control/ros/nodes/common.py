@@ -11,7 +11,9 @@ import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hydro_force_control.ros.parameters import QOS
+from hydro_force_control.ros import interfaces
+from hydro_force_control.ros.interfaces import QOS
+from hydro_force_control.spec import is_finite_number
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -44,12 +46,28 @@ def qos(kind):
                     else DurabilityPolicy.VOLATILE))
 
 
+def publisher(node, path, qos_kind=None):
+    """Create ``node``'s publisher of the interface-table topic at ``path``."""
+    t = interfaces.topic(path)
+    return node.create_publisher(interfaces.message_class(t.msgtype), t.name,
+                                 qos(qos_kind or t.qos))
+
+
+def subscription(node, path, callback, qos_kind=None):
+    """Create ``node``'s subscription to the interface-table topic at ``path``."""
+    t = interfaces.topic(path)
+    return node.create_subscription(interfaces.message_class(t.msgtype), t.name, callback,
+                                    qos(qos_kind or t.sub_qos or t.qos))
+
+
 def descriptor(spec):
-    """Return the ParameterDescriptor of a :class:`~hydro_force_control.ros.parameters.ParamSpec`."""
+    """Return the ParameterDescriptor of a ``ros.parameters.ParamSpec`` row."""
     unit = '' if spec.unit in ('', '1') else f' [{spec.unit}]'
     d = ParameterDescriptor(description=spec.description + unit, type=_PARAM_TYPES[spec.type],
                             read_only=spec.read_only)
-    if spec.type is float:
+    if spec.type is float and math.isnan(spec.default):
+        pass    # "not set" (an algorithm option): no range can hold NaN; the builder checks it
+    elif spec.type is float:
         # Open lower bounds cannot be expressed in a FloatingPointRange; the builder checks them.
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
                                                      to_value=float(spec.max), step=0.0)]
@@ -96,7 +114,8 @@ class ParameterGlue:
 
     def _check_open(self, name, value):
         s = self.specs[name]
-        if s.type in (float, int) and s.min_open and not value > s.min:
+        if s.type in (float, int) and s.min_open and not math.isnan(value) \
+                and not value > s.min:
             raise ConfigError(f'parameter {name} must be > {s.min:g}, got {value!r}')
 
     def _on_set(self, params):
@@ -213,11 +232,6 @@ def seconds(time):
     return time.nanoseconds * 1e-9
 
 
-def stamp_seconds(stamp):
-    """Return a builtin_interfaces/Time as float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def stamp_nanoseconds(stamp):
     """Return a builtin_interfaces/Time as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -241,8 +255,8 @@ def _text(value):
 
 
 def finite(*values):
-    """Return True when every value is a finite number."""
-    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+    """Return True when every value is a finite number (``spec.is_finite_number``)."""
+    return is_finite_number(*values)
 
 
 def run(node_class, args=None, name=None):
