@@ -176,7 +176,7 @@ def _values(status):
     return {kv.key: kv.value for kv in status.values}
 
 
-def test_silent_input_publishes_zero_once_and_resumes(ros):
+def test_silent_input_publishes_zero_once_and_resumes(ros, capfd):
     rig = Rig(ros, deadtime=0.05, input_timeout=0.1)
     for _ in range(20):
         rig.send(0.5)
@@ -198,6 +198,9 @@ def test_silent_input_publishes_zero_once_and_resumes(ros):
     assert ros.spin_until(lambda: rig.out[-1][1] == 0.25, 2.0) and not rig.relay._silent
     assert ros.spin_until(lambda: any(_level(d) == OK
                                       for d in rig.diagnostics[mark:]), 3.0)
+    log = capfd.readouterr().err          # one line per transition, not one per cycle
+    assert log.count('published 0.0 (valve closed)') == 1, log
+    assert log.count('resumed: relaying') == 1, log
 
 
 def test_out_of_range_commands_are_clamped_and_counted(ros):
