@@ -61,11 +61,14 @@ def publisher(node, path, qos_kind=None):
                                  qos(qos_kind or t.qos))
 
 
-def subscription(node, path, callback, qos_kind=None):
+def subscription(node, path, callback, qos_kind=None, depth=None):
     """Create ``node``'s subscription to the interface-table topic at ``path``."""
     t = interfaces.topic(path)
+    profile = qos(qos_kind or t.sub_qos or t.qos)
+    if depth is not None:
+        profile.depth = depth
     return node.create_subscription(interfaces.message_class(t.msgtype), t.name, callback,
-                                    qos(qos_kind or t.sub_qos or t.qos))
+                                    profile)
 
 
 def descriptor(spec):

@@ -36,12 +36,12 @@ std_msgs/Float64, the delay of the newest command of each release) and the count
 import math
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from hydro_force_control.deadtime import (clamp_command, delay_samples, DelayLine,
-                                          SequenceGaps, TimedDelayQueue)
+from hydro_force_control.deadtime import (clamp_command, delay_samples, DelayLine, SequenceGaps,
+                                          TimedDelayQueue)
+from hydro_force_control.ros.interfaces import COMMAND_TOPIC, DELAYED_COMMAND_TOPIC
 from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, ERROR,
-                                                  finite, OK, ParameterGlue, qos, QosWatch, run,
-                                                  seconds, WARN)
+                                                  finite, OK, ParameterGlue, publisher, QosWatch,
+                                                  run, seconds, subscription, WARN)
 from hydro_force_control.ros.parameters import relay_specs
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -93,16 +93,15 @@ class DeadtimeRelayNode(Node):
         self.clamped = 0
         self.max_transport_delay = 0.0
         self._reported = dict.fromkeys(tuple(_LOSSES) + ('received', 'released'), 0)
-        self.pub = self.create_publisher(Float64, 'valve_command_delayed', qos('command'))
-        self.pub_delay = self.create_publisher(Float64, '~/measured_delay', qos('state'))
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # Endpoints from the interface table (ros/interfaces.py).
+        self.pub = publisher(self, DELAYED_COMMAND_TOPIC)
+        self.pub_delay = publisher(self, '/deadtime_relay/measured_delay')
+        self.pub_diag = publisher(self, '/diagnostics')
         # Deep KEEP_LAST subscription queue: a flood waits here (the reception timestamp keeps
         # its true age) instead of overwriting samples while the executor is busy; reliable
         # KEEP_ALL would instead block the controller's publish. See docs/safety.md.
-        command_qos = qos('command')
-        command_qos.depth = cfg['subscription_depth']
-        self.sub = self.create_subscription(Float64, 'valve_command', self._on_command,
-                                            command_qos)
+        self.sub = subscription(self, COMMAND_TOPIC, self._on_command,
+                                depth=cfg['subscription_depth'])
         self.input_topic = self.sub.topic_name
         self._out_msg = Float64()
         self._delay_msg = Float64()

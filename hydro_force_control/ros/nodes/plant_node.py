@@ -25,19 +25,19 @@ off: sim time only advances per step, and ``lockstep_timeout`` governs a missing
 from array import array
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from hydro_force_control.ros.interfaces import TRUTH_FIELDS
+from hydro_force_control.ros.interfaces import (DELAYED_COMMAND_TOPIC, service, TRUTH_FIELDS,
+                                                TRUTH_TOPIC)
 from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
                                                   drop_event_handlers, ERROR, finite, OK,
-                                                  ParameterGlue, qos, QosWatch, run, seconds,
-                                                  WARN)
+                                                  ParameterGlue, publisher, QosWatch, run, seconds,
+                                                  subscription, WARN)
 from hydro_force_control.ros.parameters import dataclass_from_values, plant_specs, PLANT_WIRING
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 DIAGNOSTIC_NAME = 'hydro_force_control: plant'
@@ -90,16 +90,13 @@ class PlantNode(Node):
         self.watchdog_trips = 0
         self.max_command_gap = 0.0
 
-        self.pub_head = self.create_publisher(FluidPressure, 'head_pressure',
-                                              qos('sensor_publisher'))
-        self.pub_rod = self.create_publisher(FluidPressure, 'rod_pressure',
-                                             qos('sensor_publisher'))
-        self.pub_joint = self.create_publisher(JointState, 'joint_states',
-                                               qos('sensor_publisher'))
-        self.pub_truth = self.create_publisher(Float64MultiArray, '~/truth', qos('state'))
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.sub_cmd = self.create_subscription(Float64, 'valve_command_delayed',
-                                                self._on_command, qos('command'))
+        # Endpoints from the interface table (ros/interfaces.py).
+        self.pub_head = publisher(self, '/head_pressure')
+        self.pub_rod = publisher(self, '/rod_pressure')
+        self.pub_joint = publisher(self, '/joint_states')
+        self.pub_truth = publisher(self, TRUTH_TOPIC)
+        self.pub_diag = publisher(self, '/diagnostics')
+        self.sub_cmd = subscription(self, DELAYED_COMMAND_TOPIC, self._on_command)
         self.command_topic = self.sub_cmd.topic_name
         # Messages built once and mutated per step (publish serializes at once).
         self._truth_msg = Float64MultiArray()
@@ -114,9 +111,9 @@ class PlantNode(Node):
             if self.get_parameter('use_sim_time').value:
                 raise ConfigError('the lockstep plant is the /clock source: use_sim_time must '
                                   'be false for it')
-            self.pub_clock = self.create_publisher(Clock, '/clock', qos('clock'))
+            self.pub_clock = publisher(self, '/clock')
             self._start_requested = w['lockstep_autostart']
-            self.create_service(Trigger, '~/start', self._on_start)
+            self.create_service(Trigger, service('/plant/start').name, self._on_start)
             # Polls for the peers and the step timeout only: coarse enough not to wake the
             # stepping process often, fine enough for the timeout (>= 10 polls per timeout).
             self.create_timer(min(0.05, w['lockstep_timeout'] / 10.0), self._lockstep_watchdog)
