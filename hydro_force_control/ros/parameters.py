@@ -13,7 +13,7 @@ the same values with the same message), and :func:`render_parameter_tables` rend
 No ROS imports: the tables are plain data, the nodes translate them into descriptors.
 """
 
-from dataclasses import fields, is_dataclass, replace
+from dataclasses import dataclass, fields, is_dataclass, replace
 import math
 from typing import NamedTuple
 
@@ -21,6 +21,7 @@ from hydro_force_control.algorithms import ALGORITHMS
 from hydro_force_control.control_loop import ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.spec import check_field_ranges, param
 from hydro_force_control.text import markdown_table
 
 INF = math.inf
@@ -114,17 +115,25 @@ _CONTROLLER_DEFAULTS = ControllerParams()
 #: Parameters every rclpy node has (not the package's): allowed in params files and bags.
 IGNORED_ROS_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 
+
 # The controller node's own rows; the control loop's settings (sensor_timeout, lockstep,
 # plausibility bounds, ...) come from LoopSettings like the physical parameters.
-CONTROLLER_WIRING = [
-    wiring('target_scenario', '', 'Scenario YAML whose target profile and start_time replace '
-           'the target_force topic (evaluated at node time; for lockstep replays)',
-           read_only=True),
-    wiring('diagnostics_period', 1.0, 'Period of the /diagnostics report', 's', 0.0, 60.0,
-           lo_open=True, read_only=True),
-    wiring('warn_throttle', 1.0, 'Minimum interval between repeated warnings', 's', 0.0,
-           3600.0),
-]
+@dataclass(frozen=True)
+class ControllerNodeSettings:
+    """The controller node's own settings (the control loop's are ``LoopSettings``)."""
+
+    target_scenario: str = param(
+        '',
+        'Scenario YAML whose target profile and start_time replace the target_force topic '
+        '(evaluated at node time; for lockstep replays)', read_only=True)
+    diagnostics_period: float = param(
+        1.0, 'Period of the /diagnostics report', 's', lo=0.0, hi=60.0, lo_open=True,
+        read_only=True)
+    warn_throttle: float = param(
+        1.0, 'Minimum interval between repeated warnings', 's', lo=0.0, hi=3600.0, lo_open=False)
+
+    def __post_init__(self):
+        check_field_ranges(self)
 
 
 def algorithm_option_specs():
@@ -143,63 +152,98 @@ def algorithm_option_specs():
     return rows
 
 
-RELAY_WIRING = [
+@dataclass(frozen=True)
+class RelaySettings:
+    """The deadtime relay node's parameters (SI units)."""
+
     # The paper's experiments add a 0.3 s software deadtime (Sec. 5.2), the value the
     # controller's estimate defaults to.
-    wiring('deadtime', _CONTROLLER_DEFAULTS.estimated_deadtime,
-           'Delay from valve_command to valve_command_delayed (applies to messages received '
-           'after a change; 0 forwards at once)', 's', 0.0, 10.0),
-    wiring('max_queue_length', 10000, 'Most commands waiting; overflow drops the oldest', '',
-           1, 10 ** 7, read_only=True),
+    deadtime: float = param(
+        _CONTROLLER_DEFAULTS.estimated_deadtime,
+        'Delay from valve_command to valve_command_delayed (applies to messages received '
+        'after a change; 0 forwards at once)', 's', lo=0.0, hi=10.0, lo_open=False)
+    max_queue_length: int = param(
+        10000, 'Most commands waiting; overflow drops the oldest', '', lo=1, hi=10000000,
+        lo_open=False, read_only=True)
     # Silence: 10 controller periods, clear of the controller's longest output gaps measured
     # here (33 ms on the loaded 2-core machine); it only acts once the queue is spent, so with
     # deadtime >= input_timeout the zero follows the last command at once (docs/safety.md).
-    wiring('input_timeout', 0.1, 'Real time: no command queued for this long and none waiting '
-           '-> publish 0.0 once (valve closed) and ERROR on /diagnostics', 's', 0.0, 10.0,
-           lo_open=True),
-    wiring('late_tolerance', 0.002, 'Real time, system clock: a command that cannot be released '
-           'within this of its deadtime is dropped (counted), never released late', 's', 0.0,
-           1.0, lo_open=True),
+    input_timeout: float = param(
+        0.1,
+        'Real time: no command queued for this long and none waiting -> publish 0.0 once '
+        '(valve closed) and ERROR on /diagnostics', 's', lo=0.0, hi=10.0, lo_open=True)
+    late_tolerance: float = param(
+        0.002,
+        'Real time, system clock: a command that cannot be released within this of its '
+        'deadtime is dropped (counted), never released late', 's', lo=0.0, hi=1.0, lo_open=True)
     # Depth = flood rate x executor stall it absorbs (docs/safety.md: capacity).
-    wiring('subscription_depth', 1000, 'KEEP_LAST depth of the valve_command subscription '
-           '(commands waiting for the executor; overwritten ones are counted)', '', 1, 10 ** 6,
-           read_only=True),
-    wiring('lockstep', False, 'Lockstep: delay by exactly deadtime / period samples and '
-           'forward one command per command received', read_only=True),
-    wiring('period', _CONTROLLER_DEFAULTS.period, 'Sample period of the commands in lockstep '
-           '(deadtime must be a whole number of periods)', 's', 0.0, 1.0, lo_open=True,
-           read_only=True),
-    wiring('diagnostics_period', 1.0, 'Period of the /diagnostics report', 's', 0.0, 60.0,
-           lo_open=True, read_only=True),
-]
+    subscription_depth: int = param(
+        1000,
+        'KEEP_LAST depth of the valve_command subscription (commands waiting for the '
+        'executor; overwritten ones are counted)', '', lo=1, hi=1000000, lo_open=False,
+        read_only=True)
+    lockstep: bool = param(
+        False,
+        'Lockstep: delay by exactly deadtime / period samples and forward one command per '
+        'command received', read_only=True)
+    period: float = param(
+        _CONTROLLER_DEFAULTS.period,
+        'Sample period of the commands in lockstep (deadtime must be a whole number of '
+        'periods)', 's', lo=0.0, hi=1.0, lo_open=True, read_only=True)
+    diagnostics_period: float = param(
+        1.0, 'Period of the /diagnostics report', 's', lo=0.0, hi=60.0, lo_open=True,
+        read_only=True)
+
+    def __post_init__(self):
+        check_field_ranges(self)
+
 
 # The plant's wiring rows; plant_specs() puts the ``preset`` selector (built from the preset
 # mapping when called) and ``environment`` first.
-PLANT_WIRING = [
-    wiring('sensor_rate', 100.0, 'Rate of the pressure and joint_states messages in real time',
-           'Hz', 0.0, 10000.0, lo_open=True, read_only=True),
+@dataclass(frozen=True)
+class PlantNodeSettings:
+    """The plant node's settings besides the PlantParams fields (SI units)."""
+
+    sensor_rate: float = param(
+        100.0,
+        'Rate of the pressure and joint_states messages in real time', 'Hz', lo=0.0, hi=10000.0,
+        lo_open=True, read_only=True)
     # The valve amplifier's command watchdog (docs/safety.md): 0.1 s = 10 controller periods,
     # above the relay's longest output gaps measured here (76-82 ms in 60 s at load ~2 on the
     # shared 2-core machine; p99.9 33 ms); fixed for a run, like an amplifier's setting.
-    wiring('command_timeout', 0.1, 'Real time: no valve_command_delayed for this long -> the '
-           'applied command becomes 0 (valve closed) and ERROR on /diagnostics until commands '
-           'resume (lockstep: lockstep_timeout governs)', 's', 0.0, 10.0, lo_open=True,
-           read_only=True),
-    wiring('lockstep', False, 'Lockstep: publish /clock and advance one period only when the '
-           'command for the step has arrived (or lockstep_timeout)', read_only=True),
-    wiring('lockstep_period', _CONTROLLER_DEFAULTS.period, 'Step of the plant in lockstep '
-           '(the controller period)', 's', 0.0, 1.0, lo_open=True, read_only=True),
-    wiring('lockstep_timeout', 1.0, "Wall time to wait for a step's command before advancing "
-           'with the held one (reported)', 's', 0.0, 60.0, lo_open=True),
-    wiring('lockstep_duration', 0.0, 'Sim time after which lockstep stops stepping '
-           '(0: never)', 's', 0.0, INF, read_only=True),
-    wiring('lockstep_autostart', True, 'Start stepping once the peers match (false: wait for '
-           'the ~/start service, so a recorder can subscribe first)', read_only=True),
-    wiring('lockstep_start_delay', 1.0, 'Wall time to wait after all peers are matched before '
-           'the first step (DDS discovery settling)', 's', 0.0, 60.0, read_only=True),
-    wiring('diagnostics_period', 1.0, 'Period of the /diagnostics report', 's', 0.0, 60.0,
-           lo_open=True, read_only=True),
-]
+    command_timeout: float = param(
+        0.1,
+        'Real time: no valve_command_delayed for this long -> the applied command becomes '
+        '0 (valve closed) and ERROR on /diagnostics until commands resume (lockstep: '
+        'lockstep_timeout governs)', 's', lo=0.0, hi=10.0, lo_open=True, read_only=True)
+    lockstep: bool = param(
+        False,
+        'Lockstep: publish /clock and advance one period only when the command for the '
+        'step has arrived (or lockstep_timeout)', read_only=True)
+    lockstep_period: float = param(
+        _CONTROLLER_DEFAULTS.period, 'Step of the plant in lockstep (the controller period)', 's',
+        lo=0.0, hi=1.0, lo_open=True, read_only=True)
+    lockstep_timeout: float = param(
+        1.0,
+        "Wall time to wait for a step's command before advancing with the held one "
+        '(reported)', 's', lo=0.0, hi=60.0, lo_open=True)
+    lockstep_duration: float = param(
+        0.0, 'Sim time after which lockstep stops stepping (0: never)', 's', lo=0.0,
+        lo_open=False, read_only=True)
+    lockstep_autostart: bool = param(
+        True,
+        'Start stepping once the peers match (false: wait for the ~/start service, so a '
+        'recorder can subscribe first)', read_only=True)
+    lockstep_start_delay: float = param(
+        1.0,
+        'Wall time to wait after all peers are matched before the first step (DDS '
+        'discovery settling)', 's', lo=0.0, hi=60.0, lo_open=False, read_only=True)
+    diagnostics_period: float = param(
+        1.0, 'Period of the /diagnostics report', 's', lo=0.0, hi=60.0, lo_open=True,
+        read_only=True)
+
+    def __post_init__(self):
+        check_field_ranges(self)
 
 
 def controller_specs():
@@ -211,7 +255,8 @@ def controller_specs():
     """
     return (dataclass_specs(_CONTROLLER_DEFAULTS) + dataclass_specs(ActuatorParams(),
                                                                     'actuator.')
-            + dataclass_specs(LoopSettings()) + CONTROLLER_WIRING + algorithm_option_specs())
+            + dataclass_specs(LoopSettings()) + dataclass_specs(ControllerNodeSettings())
+            + algorithm_option_specs())
 
 
 class ControllerConfig(NamedTuple):
@@ -221,7 +266,7 @@ class ControllerConfig(NamedTuple):
     actuator: ActuatorParams
     loop: LoopSettings
     options: dict
-    wiring: dict
+    node: ControllerNodeSettings
 
 
 def build_controller_config(values):
@@ -239,7 +284,8 @@ def build_controller_config(values):
     cfg = ControllerConfig(
         controller=dataclass_from_values(ControllerParams(), values),
         actuator=dataclass_from_values(ActuatorParams(), values, 'actuator.'),
-        loop=loop, options=options, wiring={k: values[k] for k in _CONTROLLER_WIRING_NAMES})
+        loop=loop, options=options,
+        node=dataclass_from_values(ControllerNodeSettings(), values))
     loop.check_against(cfg.actuator)
     return cfg
 
@@ -250,31 +296,42 @@ def make_loop(cfg, start_time=-math.inf, profile=None):
                        start_time=start_time, profile=profile)
 
 
-_CONTROLLER_WIRING_NAMES = tuple(s.name for s in CONTROLLER_WIRING)
 _OPTION_NAMES = tuple(s.name for s in algorithm_option_specs())
 
 
 def relay_specs():
     """Return the deadtime relay node's rows."""
-    return list(RELAY_WIRING)
+    return dataclass_specs(RelaySettings())
+
+
+def plant_selector_specs(preset='paper_lab', environment='rubber'):
+    """
+    Return the plant node's two selector rows, ``preset`` and ``environment``.
+
+    They select the defaults of every other row, so they are read-only and declared first. The
+    ``preset`` description lists the keys of ``sim.plant.PRESETS`` as they are when called.
+    """
+    from hydro_force_control.sim.plant import PRESETS
+    selector = wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
+                      f"({', '.join(PRESETS)})", read_only=True)
+    environment_row = next(s for s in plant_physical_specs(preset, environment)
+                           if s.name == 'environment')
+    return [selector, environment_row._replace(
+        read_only=True, description=environment_row.description
+        + '; selects the preset defaults')]
+
+
+def plant_physical_specs(preset='paper_lab', environment='rubber'):
+    """Return the rows of the PlantParams fields with the preset's values as defaults."""
+    from hydro_force_control.sim.plant import PlantParams
+    return dataclass_specs(PlantParams.preset(preset, environment=environment))
 
 
 def plant_specs(preset='paper_lab', environment='rubber'):
-    """
-    Return the plant node's rows: ``preset``, ``environment``, the preset's fields, wiring.
-
-    ``preset`` and ``environment`` (the PlantParams field) select the defaults of every other
-    row, so they are read-only and declared first. The ``preset`` description lists the keys of
-    ``sim.plant.PRESETS`` as they are when this is called.
-    """
-    from hydro_force_control.sim.plant import PlantParams, PRESETS
-    rows = dataclass_specs(PlantParams.preset(preset, environment=environment))
-    selector = wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
-                      f"({', '.join(PRESETS)})", read_only=True)
-    selectors = [selector] + [
-        s._replace(read_only=True, description=s.description + '; selects the preset defaults')
-        for s in rows if s.name == 'environment']
-    return selectors + [s for s in rows if s.name != 'environment'] + PLANT_WIRING
+    """Return the plant node's rows: the selectors, the preset's fields, PlantNodeSettings."""
+    return (plant_selector_specs(preset, environment)
+            + [s for s in plant_physical_specs(preset, environment) if s.name != 'environment']
+            + dataclass_specs(PlantNodeSettings()))
 
 
 NODE_SPECS = {

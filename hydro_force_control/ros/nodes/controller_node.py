@@ -40,14 +40,14 @@ class ControllerNode(Node):
         cfg = self.glue.config
         self.lockstep = cfg.loop.lockstep
         profile, start_time = None, -math.inf
-        if cfg.wiring['target_scenario']:
-            profile, start_time = _load_profile(cfg.wiring['target_scenario'],
+        if cfg.node.target_scenario:
+            profile, start_time = _load_profile(cfg.node.target_scenario,
                                                 cfg.controller.period)
         try:
             self.loop = make_loop(cfg, start_time, profile)
         except ValueError as e:
             raise ConfigError(f'invalid parameters: {e}') from None
-        self.throttle = Throttle(cfg.wiring['warn_throttle'])
+        self.throttle = Throttle(cfg.node.warn_throttle)
         self._applied_values = dict(self.glue.values)
         self._last_diag = None
         self._window_start = None
@@ -79,7 +79,7 @@ class ControllerNode(Node):
         self.timer = None
         if not self.lockstep:
             self.timer = self.create_timer(cfg.controller.period, self._tick)
-        self.create_timer(cfg.wiring['diagnostics_period'], self._on_diagnostics_timer)
+        self.create_timer(cfg.node.diagnostics_period, self._on_diagnostics_timer)
         drop_event_handlers(self)
         self.qos_watch = QosWatch(self)
 
@@ -131,7 +131,7 @@ class ControllerNode(Node):
             return
         old_period = self.loop.period
         self.loop.reconfigure(cfg.controller, cfg.actuator, cfg.loop.sensor_timeout)
-        self.throttle.interval = cfg.wiring['warn_throttle']
+        self.throttle.interval = cfg.node.warn_throttle
         if cfg.controller.period != old_period and self.timer is not None:
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(cfg.controller.period, self._tick)

@@ -42,7 +42,7 @@ from hydro_force_control.ros.interfaces import COMMAND_TOPIC, DELAYED_COMMAND_TO
 from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, ERROR,
                                                   finite, OK, ParameterGlue, publisher, QosWatch,
                                                   run, seconds, subscription, WARN)
-from hydro_force_control.ros.parameters import relay_specs
+from hydro_force_control.ros.parameters import dataclass_from_values, relay_specs, RelaySettings
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -55,10 +55,11 @@ _LOSSES = {'lost_before_receipt': 'lost before receipt', 'dropped_late': 'droppe
 
 
 def build_config(values):
-    """Validate the relay's parameters; return them as a dict."""
-    if values['lockstep']:
-        delay_samples(values['deadtime'], values['period'])
-    return dict(values)
+    """Return the :class:`RelaySettings` of ``{parameter: value}``; ValueError if invalid."""
+    cfg = dataclass_from_values(RelaySettings(), values)
+    if cfg.lockstep:
+        delay_samples(cfg.deadtime, cfg.period)
+    return cfg
 
 
 class DeadtimeRelayNode(Node):
@@ -68,13 +69,13 @@ class DeadtimeRelayNode(Node):
         super().__init__('deadtime_relay', **kwargs)
         self.glue = ParameterGlue(self, relay_specs(), build_config)
         cfg = self.glue.config
-        self.lockstep = cfg['lockstep']
-        self.input_timeout = cfg['input_timeout']
-        self.late_tolerance = cfg['late_tolerance']
-        self.queue = TimedDelayQueue(cfg['deadtime'], max_length=cfg['max_queue_length'])
+        self.lockstep = cfg.lockstep
+        self.input_timeout = cfg.input_timeout
+        self.late_tolerance = cfg.late_tolerance
+        self.queue = TimedDelayQueue(cfg.deadtime, max_length=cfg.max_queue_length)
         self.line = None
         if self.lockstep:
-            self.line = DelayLine(delay_samples(cfg['deadtime'], cfg['period']))
+            self.line = DelayLine(delay_samples(cfg.deadtime, cfg.period))
         self.gaps = SequenceGaps()
         # The one release timer is armed for the earliest of: the due time of the oldest queued
         # command, the silence deadline. It may fire early (it is only ever moved earlier, so a
@@ -101,12 +102,12 @@ class DeadtimeRelayNode(Node):
         # its true age) instead of overwriting samples while the executor is busy; reliable
         # KEEP_ALL would instead block the controller's publish. See docs/safety.md.
         self.sub = subscription(self, COMMAND_TOPIC, self._on_command,
-                                depth=cfg['subscription_depth'])
+                                depth=cfg.subscription_depth)
         self.input_topic = self.sub.topic_name
         self._out_msg = Float64()
         self._delay_msg = Float64()
         self.release_timer = self.create_timer(1.0, self._on_timer, autostart=False)
-        self.create_timer(cfg['diagnostics_period'], self._on_diagnostics_timer)
+        self.create_timer(cfg.diagnostics_period, self._on_diagnostics_timer)
         drop_event_handlers(self)
         self.qos_watch = QosWatch(self)
 
@@ -133,11 +134,11 @@ class DeadtimeRelayNode(Node):
     def _apply_pending(self):
         cfg = self.glue.take_pending()
         if cfg is not None:
-            self.queue.set_deadtime(cfg['deadtime'])
-            self.late_tolerance = cfg['late_tolerance']
-            self.input_timeout = cfg['input_timeout']
+            self.queue.set_deadtime(cfg.deadtime)
+            self.late_tolerance = cfg.late_tolerance
+            self.input_timeout = cfg.input_timeout
             if self.lockstep:
-                self.line = DelayLine(delay_samples(cfg['deadtime'], cfg['period']))
+                self.line = DelayLine(delay_samples(cfg.deadtime, cfg.period))
 
     # ------------------------------------------------------------------ input
     def _on_command(self, msg, info):

@@ -31,7 +31,9 @@ from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
                                                   drop_event_handlers, ERROR, finite, OK,
                                                   ParameterGlue, publisher, QosWatch, run, seconds,
                                                   subscription, WARN)
-from hydro_force_control.ros.parameters import dataclass_from_values, plant_specs, PLANT_WIRING
+from hydro_force_control.ros.parameters import (dataclass_from_values, dataclass_specs,
+                                                plant_physical_specs, plant_selector_specs,
+                                                PlantNodeSettings)
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
 from rclpy.node import Node
@@ -41,7 +43,6 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
 DIAGNOSTIC_NAME = 'hydro_force_control: plant'
-_WIRING = tuple(s.name for s in PLANT_WIRING)   # the preset selector is not a wiring row
 JOINT_NAME = 'cylinder'
 # Longest interval integrated in one real-time tick: after a stall the plant does not jump.
 MAX_REAL_TIME_STEP = 0.1
@@ -59,20 +60,20 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
-        selectors = plant_specs()[:2]
-        sel = ParameterGlue(self, selectors, _select)
+        sel = ParameterGlue(self, plant_selector_specs(), _select)
         preset = sel.config
         # Physical parameters are fixed for a run (a running integration cannot change its
-        # model consistently); the wiring keeps its own read-only flags.
-        rows = [s if s.name in _WIRING else s._replace(read_only=True)
-                for s in plant_specs(sel.values['preset'], sel.values['environment'])[2:]]
-        self.glue = ParameterGlue(self, rows, lambda v: (
-            dataclass_from_values(preset, v), {k: v[k] for k in _WIRING}))
-        self.params, self.wiring = self.glue.config
-        w = self.wiring
+        # model consistently); the node settings keep their own read-only flags.
+        physical = [s._replace(read_only=True) for s in plant_physical_specs(
+            sel.values['preset'], sel.values['environment']) if s.name != 'environment']
+        self.glue = ParameterGlue(self, physical + dataclass_specs(PlantNodeSettings()),
+                                  lambda v: (dataclass_from_values(preset, v),
+                                             dataclass_from_values(PlantNodeSettings(), v)))
+        self.params, self.settings = self.glue.config
+        w = self.settings
         self.plant = HydraulicPlant(self.params)
-        self.lockstep = w['lockstep']
-        self.period = w['lockstep_period']
+        self.lockstep = w.lockstep
+        self.period = w.lockstep_period
         self.u = 0.0
         self.commands = 0
         self.invalid_commands = 0
@@ -84,7 +85,7 @@ class PlantNode(Node):
         self._deadline = None
         self._wall_start = None
         self._last_tick = None
-        self.command_timeout = w['command_timeout']
+        self.command_timeout = w.command_timeout
         self._last_command = None      # node time of the last valid command (real time)
         self._tripped = False          # the command watchdog has closed the valve
         self.watchdog_trips = 0
@@ -112,14 +113,14 @@ class PlantNode(Node):
                 raise ConfigError('the lockstep plant is the /clock source: use_sim_time must '
                                   'be false for it')
             self.pub_clock = publisher(self, '/clock')
-            self._start_requested = w['lockstep_autostart']
+            self._start_requested = w.lockstep_autostart
             self.create_service(Trigger, service('/plant/start').name, self._on_start)
             # Polls for the peers and the step timeout only: coarse enough not to wake the
             # stepping process often, fine enough for the timeout (>= 10 polls per timeout).
-            self.create_timer(min(0.05, w['lockstep_timeout'] / 10.0), self._lockstep_watchdog)
+            self.create_timer(min(0.05, w.lockstep_timeout / 10.0), self._lockstep_watchdog)
         else:
-            self.create_timer(1.0 / w['sensor_rate'], self._tick)
-        self.create_timer(w['diagnostics_period'], self._on_diagnostics_timer)
+            self.create_timer(1.0 / w.sensor_rate, self._tick)
+        self.create_timer(w.diagnostics_period, self._on_diagnostics_timer)
         drop_event_handlers(self)
         self.qos_watch = QosWatch(self)
 
@@ -216,7 +217,7 @@ class PlantNode(Node):
                 return
             if self._matched_at is None:
                 self._matched_at = wall
-            if wall - self._matched_at >= self.wiring['lockstep_start_delay']:
+            if wall - self._matched_at >= self.settings.lockstep_start_delay:
                 self._started = True
                 self._wall_start = wall
                 self.get_logger().info('lockstep: peers matched, stepping')
@@ -226,7 +227,7 @@ class PlantNode(Node):
             return
         self.timeouts += 1
         self.get_logger().warning(
-            f'lockstep: no command for step {self.k} within {self.wiring["lockstep_timeout"]} '
+            f'lockstep: no command for step {self.k} within {self.settings.lockstep_timeout} '
             's; advancing with the held command', throttle_duration_sec=1.0)
         # Count the missing command as received so that later ones map to later steps.
         self.commands = max(self.commands, self.k + 1)
@@ -235,7 +236,7 @@ class PlantNode(Node):
     def _advance_lockstep(self):
         self.plant.advance(self.u, self.period)
         self.k += 1
-        duration = self.wiring['lockstep_duration']
+        duration = self.settings.lockstep_duration
         if duration > 0.0 and self.k >= round(duration / self.period):
             self.finished = True
             self._deadline = None
@@ -256,7 +257,7 @@ class PlantNode(Node):
     def _publish_step(self):
         stamp = self._publish_clock(self.k * self.period)
         self._publish_sensors(stamp)
-        self._deadline = time.monotonic() + self.wiring['lockstep_timeout']
+        self._deadline = time.monotonic() + self.settings.lockstep_timeout
 
     # ------------------------------------------------------------------ outputs
     def _publish_sensors(self, stamp):
