@@ -1,7 +1,8 @@
 # Controller comparison (python -m hydro_force_control.tools.experiments compare --out DIR).
 # Every controller runs on every case; the paper_lab plant preset is used unchanged for all.
-# Deadtime convention of the paper (ERRATA reading notes): `deadtime` is the software deadtime
-# inserted on top of the rig's own ~0.03 s, and T^_d (estimated_deadtime) is set from it.
+# Deadtime convention of the paper (docs/paper-notes.md, reading note 3): `deadtime` is the
+# software deadtime inserted on top of the rig's own ~0.03 s, and T^_d (estimated_deadtime) is
+# set from it.
 # Every registered algorithm runs; this list only gives labels and settings (a registered
 # algorithm missing here runs under its registry name with its default options).
 controllers:

@@ -20,7 +20,7 @@ and everything here is plain numpy/scipy on that linear loop:
   those crossovers are listed in :attr:`Margins.all_crossovers` and give delay margins of a few
   ms, but they belong to the ideal valve (no spool lag) in continuous time. The sampled loop
   (``T = 0.01 s``, zero-order hold) sees the ~1100 rad/s resonance aliased and attenuated, and its
-  delay limits follow the low crossover (design note Sec. 6: the resonance-crossover trap).
+  delay limits follow the low crossover (docs/paper-notes.md, finding 3: the resonance trap).
 - :func:`max_stable_delay_samples`: the discrete-time loop (exact zero-order hold of the plant,
   implicit-Euler proxy 13a, command delayed by ``d`` samples), largest stable ``d``.
 - :func:`recommend_proxy_viscosity`: smallest ``B_x`` giving a phase margin at a deadtime.
@@ -40,8 +40,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-#: The paper's rig (Sec. 5.1) with the design note's plant damping and hydraulic stiffness
-#: (``design/plant-and-experiments.md`` Secs. 3 and 6): a convenient ``**PAPER_RIG``.
+#: The paper's rig (Sec. 5.1) with an assumed plant damping and hydraulic stiffness
+#: (``docs/paper-notes.md``, findings 2 and 4): a convenient ``**PAPER_RIG``.
 PAPER_RIG = {'M': 6.0, 'B': 550.0, 'M_x': 8.0, 'B_x': 1.0e4, 'K_r': 5.0e5, 'W_0': 6.64e6}
 
 #: Head-side and rod-side piston areas of the paper's cylinder (Table 1), m^2.
@@ -121,7 +121,7 @@ def characteristic_polynomial(*, M, B, M_x, B_x, K_r, W_0):
     Return ``M M_x det(sI - A)`` as coefficients ``[a4, a3, a2, a1, a0]``, highest first.
 
     ``M M_x s^4 + (B M_x + B_x M) s^3 + (B B_x + K_r M_x + (M + M_x) W_0) s^2
-    + (B W_0 + B_x K_r + B_x W_0) s + K_r W_0`` (ERRATA, reading notes on (24) and (25)); it is
+    + (B W_0 + B_x K_r + B_x W_0) s + K_r W_0`` (docs/paper-notes.md, reading note 1); it is
     also the numerator of ``1 + G(s)`` of eq. (25).
     """
     M, B, M_x, B_x, K_r, W_0 = _loop(M, B, M_x, B_x, K_r, W_0)
@@ -138,7 +138,7 @@ def stability_condition(*, M, B, M_x, B_x, K_r, W_0):
     """
     Return the left side of condition (24) in kg^2 N^4 s^2/m^4 (positive = Hurwitz).
 
-    Implements (24) term by term as printed (``B`` is the plant viscosity, ERRATA Notation)::
+    Implements (24) term by term as printed (``B`` is the plant viscosity, docs/paper-notes.md)::
 
         W_0^2 (B + B_x)(B M_x^2 + B_x M^2)
         + W_0 B B_x (B^2 M_x + B B_x (M + M_x) + B_x^2 M + 2 K_r M_x (M_x - M))
@@ -263,7 +263,7 @@ class Margins:
     ``deadtime`` included (``180 + arg G - T_d omega_c``, may be negative = unstable).
     ``crossover_frequency`` (rad/s): the low gain crossover ``omega_c ~ K_eff / B_x``, the loop
     bandwidth. ``all_crossovers``: every :class:`Crossover`, lowest first; those near the
-    oil/mass resonance are the trap of design note Sec. 6 (see module docstring).
+    oil/mass resonance are the resonance trap (see module docstring).
     """
 
     delay_margin: float

@@ -7,7 +7,7 @@ that would move the actuator at the proxy's velocity ``v_x`` under the present f
 The stabilizer (Sec. 4) bounds ``v_x`` so that the energy stored in the contact plus the energy
 still travelling through the deadtime moves towards the target energy ``f_d^2 / (2 K^_r)``.
 
-Eq. (35)/(36c) are implemented as corrected by ``paper/ERRATA.md``: the first branch is
+Eq. (35)/(36c) are implemented as corrected in ``docs/paper-notes.md``: the first branch is
 ``[v_n, v_P]`` and the energy window has ``floor(T^_d / T)`` samples of the *estimated* deadtime.
 """
 
@@ -75,7 +75,7 @@ class ControllerParams:
 
     @property
     def window_length(self):
-        """Return the energy window length ``floor(T^_d / T)`` in samples (ERRATA item 2)."""
+        """Return the energy window ``floor(T^_d / T)`` (docs/paper-notes.md, correction 2)."""
         return energy_window_length(self.estimated_deadtime, self.period)
 
 

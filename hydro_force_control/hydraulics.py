@@ -1,7 +1,7 @@
 """
 Quasi-static model of the valve-manipulated actuator of paper Sec. 2.2 (Gamma, Lambda, Theta_s).
 
-This implements ``design/quasi-static-model.md``: the relations (5) among the rod velocity ``v``
+Derived in ``docs/model.md``: the relations (5) among the rod velocity ``v``
 (m/s, positive extends), the command ``u`` in [-1, 1] (mapped to the four main valves by eq. 3)
 and the actuator force ``f = A_h P_h - A_r P_r`` (N) for the circuit with a constant-flow pump,
 a fixed bleed, a pump relief, head and rod port reliefs with make-up checks and a load check.
@@ -86,7 +86,7 @@ class QuasiStaticModel:
         self.F_hM = p.A_h * p.P_hM
         self.F_rM = p.A_r * p.P_rM
         self.P_s0 = self.pump_pressure(0.0)
-        # Lower ends of the load-holding bands at v = 0 (design note section 6).
+        # Lower ends of the load-holding bands at v = 0 (docs/model.md, section 3).
         self._hold_hi = p.A_h * min(self.P_s0, p.P_hM)
         self._hold_lo = -p.A_r * min(self.P_s0, p.P_rM)
 
@@ -99,7 +99,7 @@ class QuasiStaticModel:
         """
         Pump-line pressure ``P_s^A(q)`` (Pa) when a flow ``q`` (m^3/s) leaves towards the valve.
 
-        Bleed plus pump relief balance (design note section 4):
+        Bleed plus pump relief balance (docs/model.md, section 2):
         ``min(((Q - q) / (c_b u_b))^2, P_M)``, and 0 once the actuator takes the whole pump flow.
         """
         p = self.params
@@ -110,7 +110,7 @@ class QuasiStaticModel:
     # ------------------------------------------------------------------ Gamma
     def gamma(self, v, u):
         """
-        Return the closed force interval ``Gamma(v, u) = (f_lo, f_hi)`` in N (design note 6).
+        Return the closed force interval ``Gamma(v, u) = (f_lo, f_hi)`` in N (docs/model.md, 3).
 
         ``v`` in m/s, ``u`` in [-1, 1]. A singleton is returned as ``(f, f)``.
         """
@@ -149,7 +149,7 @@ class QuasiStaticModel:
         return -self._metered_force(p.A_r, self._c_pr, p.P_rM, p.A_h, self._c_th, p.P_hM, s, w)
 
     def _metered_force(self, A_in, c_in, P_in, A_out, c_out, P_out, s, w):
-        # The meter-in pressure is the projection of H (design note 5), the meter-out one an
+        # The meter-in pressure is the projection of H (docs/model.md, 3), the meter-out one an
         # orifice to tank capped by its relief; returns A_in P_in - A_out P_out at speed s.
         q = A_in * s
         p_in = min(max(self.pump_pressure(q) - (q / (c_in * w)) ** 2, 0.0), P_in)
@@ -167,7 +167,7 @@ class QuasiStaticModel:
     # ------------------------------------------------------------------ Lambda
     def wall_velocity(self, u):
         """
-        Return ``v_wall(u)`` (m/s): where Gamma(., u) reaches the relief wall (design note 9).
+        Return ``v_wall(u)`` (m/s): where Gamma(., u) reaches the relief wall (docs/model.md, 4).
 
         For ``u > 0`` the smallest ``v`` with ``Gamma(v, u) = -F_rM``; for ``u < 0`` the largest
         ``v`` with ``Gamma(v, u) = F_hM``. Zero for ``u = 0``.
@@ -188,7 +188,7 @@ class QuasiStaticModel:
         Return ``Lambda(u, f) = (v_lo, v_hi)`` in m/s, or ``None`` when it is empty.
 
         Closed-form walls and holding bands, bisection on the strictly monotone Gamma(., u) in the
-        interior (design note 9). Unbounded ends are ``-inf`` / ``inf``.
+        interior (docs/model.md, section 4). Unbounded ends are ``-inf`` / ``inf``.
         """
         _check_finite('u', u)
         _check_finite('f', f)
@@ -238,7 +238,7 @@ class QuasiStaticModel:
         """
         Return ``u = Theta_s(v, f)`` in [-1, 1], the single-valued inverse of eq. (6).
 
-        Exact closed form of design note 8.2: at fixed ``v`` the force is piecewise linear in
+        Exact closed form (docs/model.md, 5.2): at fixed ``v`` the force is piecewise linear in
         ``y = 1/u^2``, so the segment where it passes ``f`` is interpolated exactly.
         ``v`` in m/s, ``f`` in N. ``at_wall`` overrides the model's wall choice. Every finite
         input gives a command in [-1, 1]; a non-finite one raises ``ValueError``.
@@ -288,7 +288,7 @@ class QuasiStaticModel:
         """
         Return the smallest ``y = 1/u^2 >= 1`` with ``g(y) = f`` (1 when ``f >= g(1)``).
 
-        ``g(y) = A_in proj([0, P_in], S - a y) - A_out min(b y, P_out)`` (design note 8.2) is
+        ``g(y) = A_in proj([0, P_in], S - a y) - A_out min(b y, P_out)`` (docs/model.md, 5.2) is
         continuous, non-increasing and affine between its kinks ``(S - P_in)/a``, ``S/a`` and
         ``P_out/b``, so the segment where it passes ``f`` is interpolated exactly. The caller
         guarantees ``f > g(inf) = -A_out P_out``, which ``g`` reaches at its last kink.
@@ -309,7 +309,7 @@ class QuasiStaticModel:
         return y0
 
     def _u_wall(self, v):
-        # Largest |u| that still gives the far relief wall at velocity v (design note 7).
+        # Largest |u| that still gives the far relief wall at velocity v (docs/model.md, 5.1).
         p = self.params
         if v > 0.0:
             S = self.pump_pressure(p.A_h * v)

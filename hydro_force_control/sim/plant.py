@@ -2,7 +2,7 @@
 Orifice-level dynamic model of the circuit of paper Sec. 2.2 (the simulated "truth").
 
 The controller inverts the quasi-static model of ``hydraulics.py``; this plant is a more detailed
-dynamic model of the same circuit (``design/plant-and-experiments.md`` sections 1-4) so that the
+dynamic model of the same circuit (described in ``docs/plant.md``) so that the
 modelling error between the two is what a simulation tests.
 
 Gauge frame
@@ -75,14 +75,15 @@ PRESETS = {
     'paper_lab': {},
     # Stress case: flow gain 1, no entrained air, no Coulomb/Stribeck friction, no sensor noise,
     # no load-check cracking pressure, and a hose modulus of 4.8 GPa so that
-    # 1/(1/1.6 + 1/4.8) = 1.2 GPa, the bulk modulus behind the design note's W_0 = 6.6e6 N/m
-    # (section 3). Spool lag and transport delay (the rig's own deadtime) are kept.
+    # 1/(1/1.6 + 1/4.8) = 1.2 GPa, the bulk modulus behind the analysis' W_0 = 6.6e6 N/m
+    # (docs/paper-notes.md, finding 2). Spool lag and transport delay (the rig's own deadtime)
+    # are kept.
     'ideal': {'flow_gain': 1.0, 'air_fraction': 0.0, 'coulomb_friction': 0.0,
               'stribeck_friction': 0.0, 'pressure_noise_std': 0.0,
               'load_check_cracking_pressure': 0.0, 'hose_bulk_modulus': 4.8e9},
 }
 
-# Environments: kind -> contact stiffness / damping [paper Sec. 5.1 and design note section 2].
+# Environments: kind -> contact stiffness / damping [paper Sec. 5.1 and docs/plant.md].
 # 'free' has no contact at all (its values are unused); any other kind is a unilateral
 # spring-damper at contact_position. Adding one is one entry here, as for PRESETS.
 ENVIRONMENTS = {
@@ -109,44 +110,45 @@ class PlantParams:
     Assumed values and their reasons:
 
     * ``mass`` 6 kg: rod plus weight [paper Sec. 5.1].
-    * ``viscosity`` 200 N s/m: the viscous part of the friction of design note section 2
+    * ``viscosity`` 200 N s/m: the viscous part of the friction (docs/plant.md, section 4)
       [assumption].
     * ``stroke`` 0.20 m, ``contact_position`` 0.10 m, ``initial_position`` 0.0998 m: 0.2 mm short
       of the block, so the controller has a first impact to make, as in the paper's runs where the
       rod rests against the steel plate on the rubber [calibration]. (2 mm, the first guess, made
       the approach take seconds at the low flow gain below.)
     * ``head_dead_volume``, ``rod_dead_volume``, ``pump_line_volume`` 1e-4 m^3 [assumption,
-      design note section 3].
+      docs/plant.md section 4].
     * ``oil_bulk_modulus`` 1.6 GPa, ``hose_bulk_modulus`` 0.7 GPa, ``air_fraction`` 0.5 %
-      [assumption, design note section 3]. With the isothermal air model this gives
+      [assumption, docs/plant.md section 4]. With the isothermal air model this gives
       ``E ~ 0.34 GPa`` and a hydraulic stiffness ``W ~ 1.8e6 N/m`` at ~200 N of contact force,
-      inside the 0.7e6-2e6 N/m that section 4 says the rig needs.
+      inside the 0.7e6-2e6 N/m the calibration aimed at (docs/plant.md, section 5).
     * ``transition_pressure`` (p_cr) 1e4 Pa [assumption, Simscape-like].
-    * ``relief_override`` 0.1 MPa [assumption, design note section 2].
-    * ``load_check_cracking_pressure`` 0.03 MPa [assumption, 0.02-0.05 MPa of the design note].
+    * ``relief_override`` 0.1 MPa [assumption].
+    * ``load_check_cracking_pressure`` 0.03 MPa [assumption, typical 0.02-0.05 MPa].
     * ``makeup_conductance`` 4e-6 m^3/(s Pa): the make-ups pass 10 Q at 1 kPa below tank; the
       remaining tiny undershoot is projected away, so they act as ideal checks.
     * spool 20 Hz, damping 0.7, no dead zone [assumption]; ``transport_delay`` 0.02 s so that the
       delay plus the spool lag and the pressure build-up give the rig's ~0.03 s from command to
       motion (E0: 30 ms in both directions) [paper Sec. 5.2, calibration].
     * ``flow_gain`` 0.3 with ``flow_gain_knee`` 1.0 [calibration]: a flow-gain deficit at small
-      openings lowers the small-signal loop gain, as section 4 of the design note argues. The
-      note suggests g ~ 0.35-0.5 from a reduced model; this plant has more lag (spool, transport
+      openings lowers the small-signal loop gain (docs/plant.md, section 5). A reduced loop
+      model needed g ~ 0.35-0.5; this plant has more lag (spool, transport
       delay, air) and needs 0.3 for Experiment I to converge on steel as well as rubber. Higher
       g (0.5) gives E5(b) a higher gain (0.85 at 0.125 Hz instead of 0.55) but doubles the
       first-impact overshoot of E3 and makes E1 on steel ring (53 % overshoot).
-    * friction: Coulomb 50 N [assumption, design note section 2] with its sign smoothed over
+    * friction: Coulomb 50 N [assumption] with its sign smoothed over
       2 mm/s [calibration]. Seals show pre-sliding (a stiff, damped regime) below a few mm/s;
       with a sharp sign (1e-4 m/s, the first guess) the rod sticks, the loop then sees the oil
       stiffness W instead of the series of W and K_r, and Experiment I limit-cycles at ~8 Hz,
       unlike the paper's rig. The Stribeck peak defaults to the Coulomb level (no hump): the
-      design note's 80 N at 5 mm/s has a negative slope of ~5e3 N s/m, steeper than
+      textbook 80 N at 5 mm/s has a negative slope of ~5e3 N s/m, steeper than
       ``B + B_r``, which makes the contact mode (~700 rad/s) stick-slip; that limit cycle is only
       resolved with ``internal_step`` <= ~1e-4 s and is damped away by larger backward-Euler
       steps, so the result would depend on the step. Set ``stribeck_friction=80`` (and a small
       step) to study it.
     * environment: rubber ``K_r = 5e5 N/m`` [paper], ``B_r = 500 N s/m`` (within the 300-1000 N s/m
-      of the design note); steel ``1e6 N/m`` effective [design note], 500 N s/m [assumption].
+      that rubber loss factors give); steel ``1e6 N/m`` effective [from the paper's swing],
+      500 N s/m [assumption].
     * end stops 1e8 N/m, 5e4 N s/m (about critical damping of 6 kg) [assumption].
     * pressure noise 2 kPa std [assumption]; encoder 5 um [paper Sec. 5.1].
     * ``initial_head_pressure`` 0.3 MPa, with the rod pressure set for zero hydraulic force

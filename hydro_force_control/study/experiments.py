@@ -1,11 +1,11 @@
 """
 The paper's experiments E0-E5 as offline simulations, with a metrics table, report and plots.
 
-``python -m hydro_force_control.study.experiments [E0 .. E5 | all] --out DIR`` runs the experiment
-files in ``config/scenarios`` (each a base ``scenario`` plus ``runs`` that override it), prints a
-metrics table, and writes ``DIR/report.md`` and ``DIR/<id>.png`` in the style of the paper's
-figures: force and target, position, proxy velocity before/after the stabilizer, and the energy
-``V*_RE`` against ``V_D``.
+``experiments [E0 .. E5 | all] --out DIR`` (``hydro_force_control.tools.experiments``) runs
+the experiment files in ``config/scenarios`` (each a base ``scenario`` plus ``runs`` that
+override it), prints a metrics table, and writes ``DIR/report.md`` and ``DIR/<id>.png`` in the
+style of the paper's figures: force and target, position, proxy velocity before/after the
+stabilizer, and the energy ``V*_RE`` against ``V_D``.
 """
 
 from concurrent.futures import ProcessPoolExecutor
@@ -174,7 +174,7 @@ def write_report(out_dir, experiments_results, wall_time):
     lines = ['# Simulated experiments E0-E5', '',
              'Offline closed-loop runs of `config/scenarios/E*.yaml` against the `paper_lab`',
              'plant preset (one preset for all experiments). Metrics per '
-             '`hydro_force_control/metrics.py`:',
+             '`hydro_force_control/study/metrics.py`:',
              'settling into max(5 % of the step, 10 N) and staying there over the last 2 s of',
              'each plateau; steady values over those last 2 s; "oscillation" is half the',
              'peak-to-peak force there.', '',

@@ -1,5 +1,5 @@
 """
-Metrics of a closed-loop run (design note ``plant-and-experiments.md`` section 5).
+Metrics of a closed-loop run (the paper's experiments as simulations, ``docs/plant.md``).
 
 Per plateau of a step target (after the controller starts): settling time into a band of
 ``max(5 % of |step|, 10 N)``, overshoot, and in the steady window (the plateau's last 2 s) the RMS

@@ -5,7 +5,7 @@ For each proxy viscosity ``B_x`` it prints condition (24), the continuous-time d
 phase margin of ``exp(-T_d s) G(s)`` (eq. 25) at the low gain crossover, and the largest stable
 command delay of the sampled loop (ZOH plant, proxy 13a); then the smallest ``B_x`` giving the
 requested phase margin at the given deadtime. ``--plot`` writes a Bode and Nyquist figure.
-Defaults are the paper's rig (Sec. 5.1) with ``W_0`` and ``B`` of the design note.
+Defaults are the paper's rig (Sec. 5.1) with ``W_0`` and ``B`` of ``analysis.PAPER_RIG``.
 
 Usage: ``tune --deadtime 0.3 --phase-margin 45 --plot tune.png``
 (or ``python -m hydro_force_control.tools.tune``).

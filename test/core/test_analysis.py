@@ -1,9 +1,9 @@
 """
 Linear stability analysis (paper Sec. 3.2, eqs. 14-25) and the ``tune`` command.
 
-Expected numbers come from ``design/plant-and-experiments.md`` Secs. 3, 4 and 6, from the ERRATA
-characteristic polynomial, from python-control, from hand calculations, and from closed-loop
-simulations written here independently of ``analysis``.
+Expected numbers come from the rig figures of ``docs/paper-notes.md`` (findings 2-4), from the
+characteristic polynomial of its reading note 1, from python-control, from hand calculations,
+and from closed-loop simulations written here independently of ``analysis``.
 """
 
 from collections import deque

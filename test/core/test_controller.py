@@ -1,4 +1,4 @@
-"""Force controller: eq. (13) and the stabilizer of eq. (36) as corrected by ERRATA.md."""
+"""Force controller: eq. (13) and the stabilizer of eq. (36), corrected (docs/paper-notes.md)."""
 
 import dataclasses
 import math

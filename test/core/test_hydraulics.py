@@ -1,4 +1,4 @@
-"""Quasi-static actuator model: design note test vectors, eq. (6), inversion and monotonicity."""
+"""Quasi-static actuator model: docs/model.md test vectors, eq. (6), inversion, monotonicity."""
 
 import dataclasses
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 TABLE1 = QuasiStaticModel(ActuatorParams())
-# The design note prints 6 significant digits: half a unit of the last one, relative.
+# The vectors have 6 significant digits (docs/model.md, section 7): half a unit of the last one.
 SIX_DIGITS = 5e-6
 # Three regimes so that every branch of the closed forms is exercised (issue 2, section 2):
 # Table 1; a large bleed (pump pressure below the reliefs: CV0 holding bands, pump relief
@@ -50,7 +50,7 @@ def test_wall_choice_must_be_known():
         QuasiStaticModel(at_wall='smooth')
 
 
-# ---------------------------------------------------------------- design note section 11
+# ---------------------------------------------------------------- docs/model.md, section 7
 @pytest.mark.parametrize('u, v_expected', [
     (1.0, 0.494153), (0.5, 0.416006), (0.1, 0.0832013), (0.02, 0.0166403),
     (-0.02, -0.013763), (-0.1, -0.068815), (-0.5, -0.344075), (-1.0, -0.68815)])
@@ -100,7 +100,7 @@ def test_theta_s_test_vectors(v, f, u_expected):
 
 
 def test_theta_s_main_piece_closed_form_for_table1():
-    # Design note 8.3: u = (v/c) sqrt(K / (A_h P_M - f)) with K = A_h^3 + A_r^3 (equal c).
+    # docs/model.md 5.3: u = (v/c) sqrt(K / (A_h P_M - f)) with K = A_h^3 + A_r^3 (equal c).
     p = ActuatorParams()
     c = c_main(p)
     K = p.A_h ** 3 + p.A_r ** 3
