@@ -16,15 +16,16 @@ A user of this repository has the README, ``docs/`` and the code, nothing else. 
   script of setup.py (or the venv's python/pip/pytest/fastdds).
 - **Commands run as written in a fresh shell** (no activated venv, no sourced ROS): the system
   Python has none of the dependencies, and the console scripts are not on ``PATH``. So outside
-  a Jazzy context no command starts with a bare ``python``/``python3`` and arguments (inline
-  code or a line of a fenced shell block; a lone ``python3`` only names it), and no line of a
-  fenced shell block starts with a bare console script (``tune ...``: write
-  ``.venv/bin/tune ...`` here, ``ros2 run hydro_force_control tune`` on Jazzy). Each command
-  of a line counts: the line is split at ``&&``, ``||``, ``;`` and ``|``, and a ``$`` prompt is
-  ignored. A Jazzy context is a section whose heading mentions Jazzy (up to the next heading of
-  the same or a higher level), a fenced block whose preceding text line mentions Jazzy, or the
-  lines of a block after a ``# Jazzy`` comment up to the next comment line without it. Code
-  blocks in a programming language (``python``, ``yaml``, ...) are code, not commands.
+  a Jazzy context no command starts with a bare ``python``/``python3`` and something to run
+  (inline code or a line of a fenced shell block; a lone ``python3`` or ``python -m`` only
+  names it), and no line of a fenced shell block starts with a bare console script
+  (``tune ...``: write ``.venv/bin/tune ...`` here, ``ros2 run hydro_force_control tune`` on
+  Jazzy). Each command of a line counts: the line is split at ``&&``, ``||``, ``;`` and ``|``,
+  and a ``$`` prompt is ignored. A Jazzy context is a section whose heading mentions Jazzy (up
+  to the next heading of the same or a higher level), a fenced block whose preceding text line
+  mentions Jazzy, or the lines of a block after a ``# Jazzy`` comment up to the next comment
+  line without it. Code blocks in a programming language (``python``, ``yaml``, ...) are code,
+  not commands.
 - The marker of the generated block that ``experiments compare --doc`` rewrites is in
   ``docs/comparison.md`` (else the documented command fails after its runs).
 """
@@ -255,7 +256,9 @@ def command_problems(name, text):
         for code in code_texts(line):
             for command in commands(code):
                 word = first_word(command)
-                runs = len(command.split()) > 1   # `python3` alone names it, runs nothing
+                # `python3` or `python -m` alone names the interpreter, runs nothing.
+                args = command.split()[1:]
+                runs = bool(args) and (args[0] != '-m' or len(args) > 1)
                 if is_bare_python(word) and runs and not line.jazzy:
                     problems.append(
                         f'{name}:{line.number}: bare {word!r} (the system Python lacks the '
@@ -310,7 +313,7 @@ def test_compare_doc_marker_is_in_the_comparison_doc():
 # ---------------------------------------------------------------- the rules themselves
 SAMPLE = """# Sample
 See `design/quasi-static-model.md` and ERRATA 1; the design note says so.
-Run `python -m hydro_force_control.tools.tune` or `.venv/bin/tune` or `make nosuch`.
+Run `python -m hydro_force_control.tools.tune` or `.venv/bin/tune` or `make nosuch`; `python -m`.
 Paths: `config/controller.yaml`, `config/nosuch.yaml`, `ros/interfaces.py`, `.venv/bin/nosuch`,
 `ros/nosuch.py`, `test/core/test_hydraulics.py::test_x`, `config/scenarios/*.yaml`, `make test`.
 [ok](docs/ros.md) [bad](docs/nosuch.md) [web](https://example.org/x) [anchor](#sample)
