@@ -86,17 +86,21 @@ TOPICS = (
           'velocity m/s if given, else the backward difference of the position',
           sub_qos='sensor', sensor=True),
     Topic('valve_command', '/valve_command', 'std_msgs/msg/Float64', 'command', 'controller',
-          ('deadtime_relay',), 'u in [-1, 1], every `period` on the node clock'),
+          ('deadtime_relay',), 'u in [-1, 1], every `period` on the node clock (the relay '
+          'subscribes `subscription_depth` deep and clamps to [-1, 1])'),
     Topic('valve_command_delayed', '/valve_command_delayed', 'std_msgs/msg/Float64', 'command',
-          'deadtime_relay', ('plant',), 'the command `deadtime` s later; the plant applies it '
-          'as a zero-order hold'),
+          'deadtime_relay', ('plant',), 'the command `deadtime` s later, never later than '
+          '`late_tolerance` past it (0.0 until the first is due, and once after `input_timeout` '
+          'of silence); the plant applies it as a zero-order hold, u = 0 after '
+          '`command_timeout` without one'),
     Topic('~/state', '/controller/state', 'std_msgs/msg/Float64MultiArray', 'state',
           'controller', (), 'every cycle: `' + ', '.join(STATE_FIELDS) + '` (labels in '
           f'`layout.dim[0].label`; branch {_BRANCHES})'),
     Topic('~/truth', '/plant/truth', 'std_msgs/msg/Float64MultiArray', 'state', 'plant', (),
           'every step: `' + ', '.join(TRUTH_FIELDS) + '`'),
     Topic('~/measured_delay', '/deadtime_relay/measured_delay', 'std_msgs/msg/Float64', 'state',
-          'deadtime_relay', (), 'release time - receive time of each command, s'),
+          'deadtime_relay', (), 'release time - reception time of the newest command of each '
+          'release, s'),
     Topic('/clock', '/clock', 'rosgraph_msgs/msg/Clock', 'clock', 'plant',
           ('controller', 'deadtime_relay'), 'lockstep only: simulated time', record=False),
     Topic('/diagnostics', '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'diagnostics',

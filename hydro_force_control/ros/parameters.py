@@ -151,6 +151,19 @@ RELAY_WIRING = [
            'after a change; 0 forwards at once)', 's', 0.0, 10.0),
     wiring('max_queue_length', 10000, 'Most commands waiting; overflow drops the oldest', '',
            1, 10 ** 7, read_only=True),
+    # Silence: 10 controller periods, clear of the controller's longest output gaps measured
+    # here (33 ms on the loaded 2-core machine); it only acts once the queue is spent, so with
+    # deadtime >= input_timeout the zero follows the last command at once (docs/safety.md).
+    wiring('input_timeout', 0.1, 'Real time: no command queued for this long and none waiting '
+           '-> publish 0.0 once (valve closed) and ERROR on /diagnostics', 's', 0.0, 10.0,
+           lo_open=True),
+    wiring('late_tolerance', 0.002, 'Real time, system clock: a command that cannot be released '
+           'within this of its deadtime is dropped (counted), never released late', 's', 0.0,
+           1.0, lo_open=True),
+    # Depth = flood rate x executor stall it absorbs (docs/safety.md: capacity).
+    wiring('subscription_depth', 1000, 'KEEP_LAST depth of the valve_command subscription '
+           '(commands waiting for the executor; overwritten ones are counted)', '', 1, 10 ** 6,
+           read_only=True),
     wiring('lockstep', False, 'Lockstep: delay by exactly deadtime / period samples and '
            'forward one command per command received', read_only=True),
     wiring('period', _CONTROLLER_DEFAULTS.period, 'Sample period of the commands in lockstep '
@@ -165,6 +178,13 @@ RELAY_WIRING = [
 PLANT_WIRING = [
     wiring('sensor_rate', 100.0, 'Rate of the pressure and joint_states messages in real time',
            'Hz', 0.0, 10000.0, lo_open=True, read_only=True),
+    # The valve amplifier's command watchdog (docs/safety.md): 0.1 s = 10 controller periods,
+    # above the relay's longest output gaps measured here (76-82 ms in 60 s at load ~2 on the
+    # shared 2-core machine; p99.9 33 ms); fixed for a run, like an amplifier's setting.
+    wiring('command_timeout', 0.1, 'Real time: no valve_command_delayed for this long -> the '
+           'applied command becomes 0 (valve closed) and ERROR on /diagnostics until commands '
+           'resume (lockstep: lockstep_timeout governs)', 's', 0.0, 10.0, lo_open=True,
+           read_only=True),
     wiring('lockstep', False, 'Lockstep: publish /clock and advance one period only when the '
            'command for the step has arrived (or lockstep_timeout)', read_only=True),
     wiring('lockstep_period', _CONTROLLER_DEFAULTS.period, 'Step of the plant in lockstep '
