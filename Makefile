@@ -36,6 +36,12 @@ FAST := not ros and not slow and not linter and not flake8 and not pep257
 test-fast: venv
 	@$(ROS_ENV) $(PY) -m pytest -q -m "$(FAST)" $(PYTEST_ARGS)
 
+# The fault campaign (test/fault_campaign.py): every fault case against the real nodes, plus the
+# kill -9 and flood figures; rewrites the table in docs/safety.md.
+faults: venv
+	@$(ROS_ENV) $(PY) test/fault_campaign.py; rc=$$?; \
+	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
+
 bench: venv
 	@$(ROS_ENV) $(PY) -m bench
 

@@ -129,3 +129,36 @@ def processes(tmp_path):
         yield procs
     finally:
         procs.stop_all()
+
+
+# ---------------------------------------------------------------- the fault campaign
+def pytest_collection_modifyitems(items):
+    """Mark the tests of the fault campaign (test/fault_campaign.py) with ``fault``."""
+    from fault_campaign import case_of
+    for item in items:
+        if case_of(item.nodeid) is not None:
+            item.add_marker(pytest.mark.fault)
+
+
+_OUTCOMES = {}
+
+
+def pytest_runtest_logreport(report):
+    """Keep each fault case's outcome for ``make faults`` (its setup, call and teardown)."""
+    import os
+    if not os.environ.get('HFC_FAULT_REPORT') or 'fault' not in report.keywords:
+        return
+    if report.when == 'call' or report.outcome != 'passed':
+        outcome = 'xfailed' if hasattr(report, 'wasxfail') else report.outcome
+        if _OUTCOMES.get(report.nodeid) in (None, 'passed'):
+            _OUTCOMES[report.nodeid] = outcome
+
+
+def pytest_sessionfinish(session):
+    """Write the fault outcomes where ``make faults`` asked for them."""
+    import json
+    import os
+    path = os.environ.get('HFC_FAULT_REPORT')
+    if path:
+        with open(path, 'w') as f:
+            json.dump(_OUTCOMES, f, indent=1, sort_keys=True)

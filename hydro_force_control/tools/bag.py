@@ -17,6 +17,7 @@ Examples::
 
 
 import argparse
+import errno
 import json
 import signal
 import sys
@@ -130,6 +131,12 @@ def main(argv=None):
         print(f'bag {args.command}: error: {e}', file=sys.stderr)
         return 2
     except OSError as e:
+        if args.command == 'record' and e.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+            # A full disk: what the recorder flushed (once per second) is still on disk.
+            print(f'bag record: error: cannot write the bag ({e.strerror}); the messages '
+                  f'flushed before it are kept: run `bag reindex {args.output}`',
+                  file=sys.stderr)
+            return 2
         print(f'bag {args.command}: error: {e.strerror or e}: {e.filename or ""}'.rstrip(': '),
               file=sys.stderr)
         return 2

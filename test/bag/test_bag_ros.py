@@ -226,3 +226,42 @@ def test_sigint_ends_a_recording_with_metadata(tmp_path):
     code, out, err = _finish(rec)
     assert code == 0 and 'Traceback' not in err, err
     assert (tmp_path / 'sigterm' / 'metadata.yaml').is_file()
+
+
+def _limit_file_size(limit):
+    # A full disk for the child: writes beyond ``limit`` bytes fail with EFBIG (SIGXFSZ
+    # ignored so the write returns the error instead of killing the process).
+    def preexec():
+        import resource
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return preexec
+
+
+def test_a_full_disk_ends_the_recording_with_one_line_and_a_recoverable_bag(ros, tmp_path):
+    io = ros.node('bag_test_filler')
+    pub = io.create_publisher(Float64MultiArray, 'bag_test_bulk', RELIABLE)
+    out = tmp_path / 'full'
+    rec = _bag_cmd('record', '-o', str(out), '--topics', '/bag_test_bulk', '--params-node',
+                   '', preexec_fn=_limit_file_size(120_000))
+    try:
+        assert ros.spin_until(lambda: pub.get_subscription_count() >= 1, 15.0)
+        # 4 kB per message, 40 kB/s: the recorder flushes (every second) before the disk fills.
+        msg = Float64MultiArray(data=[float(i) for i in range(500)])
+        end = time.monotonic() + 30.0
+        while rec.poll() is None and time.monotonic() < end:
+            pub.publish(msg)
+            ros.spin_for(0.1)
+        code, _, err = _finish(rec, 10.0)
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+            _finish(rec, 5.0)
+    assert code == 2, err
+    assert 'Traceback' not in err and len(err.strip().splitlines()) == 1, err
+    assert 'File too large' in err or 'No space' in err
+    # What was flushed before the disk filled is readable after a reindex.
+    print(err, sorted(p.name + ' ' + str(p.stat().st_size) for p in out.iterdir()))
+    assert bag.main(['reindex', str(out)]) == 0
+    with Reader(out) as r:
+        assert r.connections[0].msgcount > 10
