@@ -17,6 +17,7 @@ import numpy as np
 STEADY_WINDOW = 2.0          # s, the last part of each plateau
 BAND_FRACTION = 0.05         # settling band: 5 % of the step ...
 BAND_MIN = 10.0              # ... but at least 10 N
+TARGET_LAG_MAX = 0.25        # s, longest delivery delay of a target step still a plateau
 
 
 @dataclass(frozen=True)
@@ -75,9 +76,16 @@ def plateau_metrics(trace, scenario):
         t, f = trace.t[mask], trace.f[mask]
         if len(t) == 0:
             continue
-        target = float(trace.f_d[mask][0])
-        if not np.all(trace.f_d[mask] == target):
+        if scenario.target.kind != 'steps':
             continue  # not a constant segment (chirp)
+        # The plateau's target is the profile's level. Over DDS the controller receives the
+        # step a few tens of ms after the edge: the segment counts once the trace holds the
+        # level to its end, and settling is still measured from the edge (latency included).
+        target = float(scenario.target(a))
+        reached = np.nonzero(trace.f_d[mask] == target)[0]
+        if (len(reached) == 0 or not np.all(trace.f_d[mask][reached[0]:] == target)
+                or t[reached[0]] - a > TARGET_LAG_MAX):
+            continue
         # The first plateau's step starts from the force at activation, later ones from the
         # previous target.
         step = target - (float(f[0]) if previous_target is None else previous_target)

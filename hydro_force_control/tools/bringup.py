@@ -40,6 +40,8 @@ from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_p
 from hydro_force_control.ros.parameters import dataclass_specs
 import yaml
 
+_ACTIVE = STATE_FIELDS.index('active')
+
 
 class BringupError(Exception):
     """The graph could not be started or did not run as asked."""
@@ -210,6 +212,7 @@ class Recorder:
         self.states = RowFile(Path(directory) / 'state.f64', 1 + len(STATE_FIELDS))
         self.truths = RowFile(Path(directory) / 'truth.f64', 1 + len(TRUTH_FIELDS))
         self.first_state = None     # the first ~/state message's fields
+        self.first_active = None    # the first one of a controlling (active) cycle
         self.malformed = 0
         self._seq = 0
         self.node.create_subscription(Float64MultiArray, 'controller/state', self._on_state,
@@ -238,8 +241,11 @@ class Recorder:
         return True
 
     def _on_state(self, msg):
-        if self._record(self.states, msg.data) and self.first_state is None:
-            self.first_state = list(msg.data)
+        if self._record(self.states, msg.data):
+            if self.first_state is None:
+                self.first_state = list(msg.data)
+            if self.first_active is None and msg.data[_ACTIVE] == 1.0:
+                self.first_active = list(msg.data)
 
     def _on_truth(self, msg):
         self._record(self.truths, msg.data)
@@ -451,14 +457,17 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
                 if time.monotonic() > deadline:
                     raise BringupError('the nodes did not come up for lockstep')
             recorder.start_client.call_async(recorder.Trigger.Request())
-        while recorder.first_state is None:
+        # Real time: the scenario's clock starts when the loop controls (every node up and
+        # every sensor fresh), so no step of the profile falls into the start-up.
+        while (recorder.first_state is None if lockstep else
+               (recorder.first_active is None or recorder.truths.count == 0)):
             executor.spin_once(timeout_sec=0.05)
             dead = [n for n, p in procs.items() if p.poll() is not None]
             if dead:
                 raise BringupError(f'node(s) exited during startup: {", ".join(dead)}')
             if time.monotonic() > deadline:
-                raise BringupError(f'no controller state within {startup_timeout} s')
-        t0 = recorder.first_state[0]
+                raise BringupError(f'no active controller state within {startup_timeout} s')
+        t0 = (recorder.first_state if lockstep else recorder.first_active)[0]
         wall0 = time.monotonic()
         steps = int(round(duration / period)) if math.isfinite(duration) else None
         last_pub = -math.inf
@@ -532,6 +541,27 @@ def _parser():
     return p
 
 
+def strict_json(value):
+    """
+    Return ``value`` with every non-finite float as None (JSON null), recursively.
+
+    ``NaN`` is not JSON (``jq`` and strict parsers refuse it); a metric that does not exist
+    for a run (a plateau that never settled) is null.
+    """
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (bool, int, str)) or value is None:
+        return value
+    try:
+        return strict_json(float(value))   # numpy scalars
+    except (TypeError, ValueError):
+        return str(value)
+
+
 def main(argv=None):
     """Run ``bringup``; return an exit code (0 when every node exited 0)."""
     args = _parser().parse_args(argv)
@@ -569,7 +599,7 @@ def main(argv=None):
         summary['bag'] = args.record
     if metrics is not None:
         summary['metrics'] = {k: v for k, v in metrics.items() if not isinstance(v, list)}
-    print(json.dumps(summary, indent=2, default=str))
+    print(json.dumps(strict_json(summary), indent=2, allow_nan=False))
     return 0 if all(c == 0 for c in codes.values()) else 1
 
 

@@ -131,19 +131,33 @@ def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, a
     assert np.any(trace.u_cmd != 0.0) and metrics is not None
 
 
-def test_bringup_command_runs_a_scenario_and_prints_metrics(tmp_path):
-    scenario = tmp_path / 'short.yaml'
-    scenario.write_text(
-        'scenario:\n  deadtime: 0.0\n  start_time: 0.2\n  duration: 2.0\n'
-        '  target: {steps: {levels: [0.0, 600.0], times: [0.0, 0.2]}}\n')
+def _strict(text):
+    def refuse(name):
+        raise ValueError(f'not JSON: {name}')
+    return json.loads(text, parse_constant=refuse)
+
+
+def _bringup(scenario, *args):
     result = subprocess.run(
         [sys.executable, '-m', 'hydro_force_control.tools.bringup', '--scenario', str(scenario),
-         '--lockstep'], capture_output=True, text=True, timeout=120, env=os.environ.copy())
+         *args], capture_output=True, text=True, timeout=180, env=os.environ.copy())
     assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
-    assert summary['samples'] == 200 and summary['exit_codes'] == {
+    return _strict(result.stdout)
+
+
+def test_bringup_prints_strict_json_with_the_same_metrics_in_real_time_and_lockstep(tmp_path):
+    scenario = tmp_path / 'short.yaml'
+    scenario.write_text(
+        'scenario:\n  deadtime: 0.0\n  start_time: 0.2\n  duration: 4.0\n'
+        '  target: {steps: {levels: [0.0, 600.0, 300.0], times: [0.0, 0.2, 2.0]}}\n')
+    lockstep = _bringup(scenario, '--lockstep')
+    assert lockstep['samples'] == 400 and lockstep['exit_codes'] == {
         'controller': 0, 'deadtime_relay': 0, 'plant': 0}
-    assert 'metrics' in summary
+    real_time = _bringup(scenario)
+    # The real-time run receives each step over DDS some ms late: its plateaus still count.
+    assert set(real_time['metrics']) == set(lockstep['metrics'])
+    for key in ('first_overshoot_pct', 'settling_time_max', 'overshoot_max_pct'):
+        assert key in lockstep['metrics']
 
 
 def test_launch_and_bringup_share_the_node_table():

@@ -1,10 +1,11 @@
 """Metrics on synthetic traces whose answers are known in closed form."""
 
+import dataclasses
 import math
 
 from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
-from hydro_force_control.sim.simulation import Trace, TRACE_FIELDS
+from hydro_force_control.sim.simulation import simulate, Trace, TRACE_FIELDS
 from hydro_force_control.study.metrics import (chirp_cycles, contact_losses, dominant_frequency,
                                                evaluate, onset_delays, plateau_metrics)
 from hydro_force_control.target import TargetProfile
@@ -138,3 +139,19 @@ def test_target_changes_after_the_end_of_a_shortened_run_make_no_plateau():
     m = evaluate(make_trace(t, np.full_like(t, 200.0), np.full_like(t, 200.0)), s)
     assert len(m['plateaus']) == 1 and m['plateaus'][0]['end'] == pytest.approx(4.0)
     assert m['steady_rms_max'] == 0.0
+
+
+def test_a_target_step_received_late_still_counts_as_a_plateau():
+    # Over DDS the controller sees the step 20-40 ms after the profile's edge (issue: bringup
+    # reported no overshoot or settling in 4 of 6 runs).
+    scenario = Scenario(start_time=0.5, duration=6.0,
+                        target=TargetProfile.steps([0.0, 200.0, 700.0], [0.0, 0.5, 3.0]))
+    trace = simulate(scenario)
+    on_time = plateau_metrics(trace, scenario)
+    late = np.array(trace.f_d)
+    for edge in (0.5, 3.0):
+        lag = (trace.t >= edge - 1e-9) & (trace.t < edge + 0.03)
+        late[lag] = late[np.argmax(lag) - 1]
+    delayed = plateau_metrics(dataclasses.replace(trace, f_d=late), scenario)
+    assert [p.target for p in delayed] == [p.target for p in on_time] == [200.0, 700.0]
+    assert [p.overshoot_pct for p in delayed] == [p.overshoot_pct for p in on_time]
