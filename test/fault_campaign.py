@@ -107,7 +107,7 @@ def render(results, figures=''):
     text = '\n'.join(lines)
     if figures:
         text += ('\n\nMeasured by `python -m bench faults` in the same run (real node '
-                 'processes; figures vary with the machine\'s load):\n\n```\n' + figures
+                 "processes; figures vary with the machine's load):\n\n```\n" + figures
                  + '\n```')
     return text
 

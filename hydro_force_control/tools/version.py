@@ -3,8 +3,10 @@
 from hydro_force_control import __version__
 
 
-def main():
-    """Print ``hydro_force_control <version>``."""
+def main(argv=None):
+    """Print ``hydro_force_control <version>`` (``--help``: what the command does)."""
+    import argparse
+    argparse.ArgumentParser(prog='version', description=__doc__).parse_args(argv)
     print(f'hydro_force_control {__version__}')
 
 

@@ -358,7 +358,40 @@ def run(node_class, args=None, name=None):
             signals.ignore()
 
 
+def _node_arguments(argv):
+    # The arguments before --ros-args (the program name excluded): the node's own options.
+    rest = list(argv[1:])
+    return rest[:rest.index('--ros-args')] if '--ros-args' in rest else rest
+
+
+def help_text(node_class, name):
+    """Return the ``--help`` text of a node: what it does, how to run it, its parameters."""
+    import inspect
+    module = inspect.getmodule(node_class)
+    about = (module.__doc__ or '').strip().split('\n\n')[0]
+    lines = [f'usage: ros2 run hydro_force_control {name} [--ros-args --params-file FILE '
+             '-p NAME:=VALUE -r FROM:=TO ...]', '', about, '',
+             'publishes: ' + ', '.join(t.name for t in interfaces.topics_of(name, 'pub')),
+             'subscribes: ' + ', '.join(t.name for t in interfaces.topics_of(name, 'sub')) or '-',
+             '', 'parameters (name, type, default: description):']
+    for spec in NODE_SPECS.get(name, lambda: [])():
+        ro = ', read-only' if spec.read_only else ''
+        unit = f' [{spec.unit}]' if spec.unit not in ('', '1') else ''
+        lines.append(f'  {spec.name} ({spec.type.__name__}{ro}) = {spec.default!r}: '
+                     f'{spec.description}{unit}')
+    lines += ['', 'Topics, QoS and the fail-closed behaviour: docs/ros.md and docs/safety.md.']
+    return '\n'.join(lines)
+
+
 def _run(node_class, argv, exe, name):
+    own = _node_arguments(argv)
+    if any(a in ('-h', '--help') for a in own):
+        print(help_text(node_class, name or exe))
+        return 0
+    if own:
+        print(f'{exe}: error: unknown argument {own[0]!r} (node options go after --ros-args; '
+              'see --help)', file=sys.stderr)
+        return 2
     if name in NODE_SPECS:
         try:
             check_arguments(argv, name, NODE_SPECS[name]())

@@ -82,6 +82,14 @@ class ControllerNode(Node):
         self.create_timer(cfg.node.diagnostics_period, self._on_diagnostics_timer)
         drop_event_handlers(self)
         self.qos_watch = QosWatch(self)
+        p = cfg.controller
+        self.get_logger().info(
+            f'started: algorithm {cfg.loop.algorithm}, stabilizer '
+            f'{"on" if p.stabilizer_enabled else "off"}, B_x = {p.proxy_viscosity:g} N s/m, '
+            f'T^_d = {p.estimated_deadtime:g} s, K^_r = {p.estimated_stiffness:g} N/m, '
+            f'T = {p.period:g} s, {"lockstep" if self.lockstep else "real time"}, '
+            f'sensor_timeout {cfg.loop.sensor_timeout:g} s, '
+            f'{"armed" if cfg.loop.start_armed else "disarmed (call ~/enable)"}')
 
     # ------------------------------------------------------------------ inputs
     def _now(self):

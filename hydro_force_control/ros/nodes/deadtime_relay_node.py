@@ -110,6 +110,11 @@ class DeadtimeRelayNode(Node):
         self.create_timer(cfg.diagnostics_period, self._on_diagnostics_timer)
         drop_event_handlers(self)
         self.qos_watch = QosWatch(self)
+        self.get_logger().info(
+            f'started: deadtime {cfg.deadtime:g} s, '
+            + (f'lockstep (period {cfg.period:g} s)' if cfg.lockstep else
+               f'real time, input_timeout {cfg.input_timeout:g} s, late_tolerance '
+               f'{cfg.late_tolerance * 1e3:g} ms'))
 
     def _now(self):
         now = seconds(self.get_clock().now())

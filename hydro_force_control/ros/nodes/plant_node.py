@@ -123,6 +123,11 @@ class PlantNode(Node):
         self.create_timer(w.diagnostics_period, self._on_diagnostics_timer)
         drop_event_handlers(self)
         self.qos_watch = QosWatch(self)
+        self.get_logger().info(
+            f'started: preset {sel.values["preset"]}, environment {self.params.environment}, '
+            + (f'lockstep (step {w.lockstep_period:g} s, lockstep_timeout '
+               f'{w.lockstep_timeout:g} s)' if self.lockstep else
+               f'real time at {w.sensor_rate:g} Hz, command_timeout {w.command_timeout:g} s'))
 
     # ------------------------------------------------------------------ command input
     def _on_command(self, msg, info):
