@@ -51,7 +51,7 @@ experiments: venv
 # The closed loop over DDS: three node processes, stabilizer on, 0.3 s software deadtime,
 # the E3 step profile in real time; prints the run's metrics as JSON.
 bringup: venv
-	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --deadtime 0.3; \
+	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --run 'Td=0.3'; \
 	rc=$$?; $(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
 # Rewrite the generated sections of the README and docs/ (parameter and topic tables) from the

@@ -73,7 +73,8 @@ def main():
     scenario = str(ROOT / 'config' / 'scenarios' / 'E3.yaml')
     if lockstep > 0:
         report(f'lockstep E3, {lockstep:g} s sim time',
-               *measure(['--scenario', scenario, '--lockstep', '--duration', str(lockstep)]))
+               *measure(['--scenario', scenario, '--run', 'Td=0.3', '--lockstep', '--duration',
+                         str(lockstep)]))
     if real_time > 0:
         report(f'real time, --target 500, {real_time:g} s',
                *measure(['--target', '500', '--duration', str(real_time)]))

@@ -11,8 +11,8 @@ controller on the plant's clock (``--lockstep``), and at the end the run's metri
 Examples::
 
     bringup --duration 10 --target 700
-    bringup --scenario config/scenarios/E3.yaml --deadtime 0.3 --lockstep
-    bringup --scenario config/scenarios/E3.yaml --lockstep --record run_E3   # leaves a bag
+    bringup --scenario config/scenarios/E3.yaml --run 'Td=0.3' --lockstep
+    bringup --scenario config/scenarios/E3.yaml --run 'Td=0.6' --lockstep --record run_E3
 
 ``--record DIR`` runs ``bag record`` (the package's topics, with the controller's parameters)
 as one more process, waits until it has subscribed before the run starts, and stops it after
@@ -526,7 +526,12 @@ def _first_steps(trace, n):
 
 def _parser():
     p = argparse.ArgumentParser(prog='bringup', description=__doc__.split('\n\n')[0])
-    p.add_argument('--scenario', help='scenario or experiment YAML (its scenario: block)')
+    p.add_argument('--scenario', help='scenario or experiment YAML (an experiment file needs '
+                   '--run)')
+    p.add_argument('--run', metavar='LABEL', help="the run of an experiment file to bring up "
+                   "(e.g. --scenario config/scenarios/E3.yaml --run 'Td=0.3')")
+    p.add_argument('--estimated-deadtime', type=float, metavar='S',
+                   help='T^_d of the controller (default with --deadtime: the same value)')
     p.add_argument('--lockstep', action='store_true',
                    help='deterministic lockstep run on the plant clock (needs --scenario)')
     p.add_argument('--duration', type=float, help='run length, s (default: from the scenario)')
@@ -539,6 +544,31 @@ def _parser():
             continue
         p.add_argument('--' + name.replace('_', '-'), dest=name, default=default, help=text)
     return p
+
+
+def load_scenario(path, run=None):
+    """
+    Return the scenario of a file: a scenario file, or the run labelled ``run`` of an
+    experiment file (one with ``runs:``). ``ValueError`` names the labels when ``run`` is
+    missing or unknown, so an experiment file never runs its base block by mistake.
+    """
+    from hydro_force_control.sim.scenario import Scenario
+    from hydro_force_control.study.experiments import load_experiment
+    from hydro_force_control.yamlio import load_yaml
+    spec = load_yaml(path)
+    if 'runs' not in spec:
+        if run is not None:
+            raise ValueError(f'{path} has no runs; --run {run!r} does not apply')
+        return Scenario.from_yaml(path)
+    experiment = load_experiment(path)
+    labels = [label for label, _ in experiment.runs]
+    if run is None:
+        raise ValueError(f'{path} is an experiment file with runs {labels}: choose one with '
+                         '--run LABEL')
+    for label, scenario in experiment.runs:
+        if label == run:
+            return scenario
+    raise ValueError(f'{path} has no run {run!r}; its runs: {labels}')
 
 
 def strict_json(value):
@@ -568,14 +598,27 @@ def main(argv=None):
     scenario = None
     try:
         if args.scenario:
-            from hydro_force_control.sim.scenario import Scenario
-            scenario = Scenario.from_yaml(args.scenario)
+            scenario = load_scenario(args.scenario, args.run)
             if args.deadtime:
-                scenario = replace(scenario, deadtime=float(args.deadtime))
+                # The relay's deadtime and, unless given apart, the controller's estimate of it
+                # (T^_d = T_d, as the paper's E3): a mismatch is E4 and must be asked for.
+                estimate = (args.estimated_deadtime if args.estimated_deadtime is not None
+                            else float(args.deadtime))
+                scenario = replace(scenario, deadtime=float(args.deadtime), controller=replace(
+                    scenario.controller, estimated_deadtime=estimate))
+            elif args.estimated_deadtime is not None:
+                scenario = replace(scenario, controller=replace(
+                    scenario.controller, estimated_deadtime=args.estimated_deadtime))
             if args.environment:
                 from hydro_force_control.sim.plant import PlantParams
                 scenario = replace(scenario, plant=PlantParams.preset(
                     args.preset or 'paper_lab', environment=args.environment))
+        if scenario is not None:
+            c = scenario.controller
+            print(f'bringup: {scenario.name}: deadtime {scenario.deadtime:g} s, T^_d '
+                  f'{c.estimated_deadtime:g} s, {scenario.algorithm} (stabilizer '
+                  f'{"on" if c.stabilizer_enabled else "off"}), plant {args.preset or "preset"} '
+                  f'{scenario.plant.environment}, {scenario.duration:g} s', file=sys.stderr)
         if scenario is None and args.duration is None:
             args.duration = math.inf
         arguments = {k: getattr(args, k) for k in LAUNCH_ARGUMENTS if k != 'lockstep'}

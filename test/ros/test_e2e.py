@@ -173,3 +173,21 @@ def test_launch_and_bringup_share_the_node_table():
     relay = next(e for e in NODES if e.name == 'deadtime_relay')
     assert '-p' in ros_arguments(relay, {'deadtime': '0.3'})
     assert 'deadtime_relay:deadtime:=0.3' in ros_arguments(relay, {'deadtime': '0.3'})
+
+
+def test_bringup_runs_the_named_run_of_an_experiment_file_and_says_which():
+    from hydro_force_control.tools.bringup import load_scenario
+    path = os.path.join(ROOT, 'config', 'scenarios', 'E3.yaml')
+    with pytest.raises(ValueError, match=r"experiment file with runs \['Td=0.3 no stabilizer'"):
+        load_scenario(path)
+    with pytest.raises(ValueError, match="has no run 'Td=0.4'"):
+        load_scenario(path, 'Td=0.4')
+    e3 = load_scenario(path, 'Td=0.6')
+    assert e3.deadtime == 0.6 and e3.controller.estimated_deadtime == 0.6
+    result = subprocess.run(
+        [sys.executable, '-m', 'hydro_force_control.tools.bringup', '--scenario', path,
+         '--run', 'Td=0.3', '--deadtime', '0.6', '--lockstep', '--duration', '0.5'],
+        capture_output=True, text=True, timeout=180, env=os.environ.copy())
+    assert result.returncode == 0, result.stderr
+    # --deadtime moves T^_d with the relay's deadtime (E3, not E4's mismatch), and says so.
+    assert 'E3 Td=0.3: deadtime 0.6 s, T^_d 0.6 s, paper (stabilizer on)' in result.stderr
