@@ -106,8 +106,9 @@ def render(results, figures=''):
                      f'{", ".join(bad) if bad else "-"} |')
     text = '\n'.join(lines)
     if figures:
-        text += ('\n\nMeasured by `python -m bench faults` in the same run (real node '
-                 "processes; figures vary with the machine's load):\n\n```\n" + figures
+        text += ('\n\nMeasured by `.venv/bin/python -m bench faults` in the same run (real '
+                 "node processes; figures vary with the machine's load):\n\n```output\n"
+                 + figures
                  + '\n```')
     return text
 

@@ -528,7 +528,7 @@ def _parser():
     p = argparse.ArgumentParser(prog='bringup', description=__doc__.split('\n\n')[0])
     p.add_argument('--scenario', help='scenario or experiment YAML (an experiment file needs '
                    '--run)')
-    p.add_argument('--run', metavar='LABEL', help="the run of an experiment file to bring up "
+    p.add_argument('--run', metavar='LABEL', help='the run of an experiment file to bring up '
                    "(e.g. --scenario config/scenarios/E3.yaml --run 'Td=0.3')")
     p.add_argument('--estimated-deadtime', type=float, metavar='S',
                    help='T^_d of the controller (default with --deadtime: the same value)')
@@ -548,9 +548,10 @@ def _parser():
 
 def load_scenario(path, run=None):
     """
-    Return the scenario of a file: a scenario file, or the run labelled ``run`` of an
-    experiment file (one with ``runs:``). ``ValueError`` names the labels when ``run`` is
-    missing or unknown, so an experiment file never runs its base block by mistake.
+    Return the scenario of a scenario file, or of the run labelled ``run`` of an experiment.
+
+    An experiment file has ``runs:``; ``ValueError`` names the labels when ``run`` is missing
+    or unknown, so an experiment file never runs its base block by mistake.
     """
     from hydro_force_control.sim.scenario import Scenario
     from hydro_force_control.study.experiments import load_experiment
