@@ -11,7 +11,9 @@ one class plus one :data:`ALGORITHMS` entry.
 
 Names: ``'paper'`` (eq. 13 or 36 by ``stabilizer_enabled``), and the baselines of
 ``hydro_force_control.baselines``: ``'proxy_large_bx'``, ``'smith'``, ``'admittance'``, ``'pi'``
-(each class documents its equations, tuning rule and options).
+(each class documents its equations, tuning rule and options); and ``'identify'``, the
+identification run of :mod:`hydro_force_control.excitation` (kind ``'excitation'``: it sets its
+own commands and force levels, so comparisons of force controllers leave it out).
 """
 
 from typing import Dict, NamedTuple, Protocol, runtime_checkable, Tuple
@@ -19,6 +21,7 @@ from typing import Dict, NamedTuple, Protocol, runtime_checkable, Tuple
 from hydro_force_control.baselines import (AdmittanceController, PIForceController, ProxyLargeBx,
                                            SmithPredictorProxy)
 from hydro_force_control.controller import ControllerState, ForceController
+from hydro_force_control.excitation import IdentificationExcitation, OPTIONS as EXCITATION
 
 
 @runtime_checkable
@@ -48,15 +51,17 @@ class Algorithm(Protocol):
 
 class AlgorithmEntry(NamedTuple):
     """
-    One registered algorithm: its class and its options.
+    One registered algorithm: its class, its options and its kind.
 
     ``options`` maps an option name to ``(unit, description)``; an option not given takes the
-    class's default (most are computed by the algorithm's tuning rule).
+    class's default (most are computed by the algorithm's tuning rule). ``kind`` is
+    ``'force control'`` (tracks the target force) or ``'excitation'`` (a test signal of its own).
     """
 
     cls: type
     options: Dict[str, Tuple[str, str]]
     summary: str
+    kind: str = 'force control'
 
 
 # Options several baselines share: their tuning rule's inputs, or B_x set by hand.
@@ -89,6 +94,10 @@ ALGORITHMS = {
         'closed_loop_time_constant': ('s', 'SIMC closed-loop time constant'),
         'rig_deadtime': _TUNING['rig_deadtime']},
         'PI on the force error straight to the valve, SIMC tuning'),
+    'identify': AlgorithmEntry(
+        IdentificationExcitation, dict(EXCITATION),
+        'identification run: open-loop pulses, guarded approach, force steps (identify fits '
+        'the model to its recording)', kind='excitation'),
 }
 
 

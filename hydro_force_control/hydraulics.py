@@ -35,6 +35,11 @@ class ActuatorParams:
     a_b : maximum opening area of the bleed valve, m^2.
     C : discharge coefficient of all five valves (dimensionless).
     rho : oil density, kg/m^3.
+    flow_gain, flow_gain_knee : optional flow-gain shape of the four main valves (an extension
+        of the paper's model, see :meth:`QuasiStaticModel.opening`): the effective opening of
+        a command ``u`` is ``|u| (g + (1 - g) min(1, |u| / knee))``, so the valve passes ``g``
+        times the nominal flow at tiny openings and the nominal flow from ``knee`` on. The
+        defaults ``g = 1`` (any knee) give the paper's model exactly: opening = ``|u|``.
 
     """
 
@@ -52,6 +57,11 @@ class ActuatorParams:
     a_b: float = param(8.2e-6, 'Maximum opening area of the bleed valve', 'm^2')
     C: float = param(0.6, 'Discharge coefficient of all five valves', '1')
     rho: float = param(880.0, 'Oil density', 'kg/m^3')
+    # The extension: 1 and 1 are the paper's model (identify fits them from a recording).
+    flow_gain: float = param(1.0, "Flow-gain ratio g of the main valves at small openings "
+                             "(1: the paper's model)", '1', hi=1.0)
+    flow_gain_knee: float = param(1.0, 'Command |u| from which the main valves pass their '
+                                  'nominal flow (with flow_gain < 1)', '1', hi=1.0)
 
     def __post_init__(self):
         check_field_ranges(self)
@@ -89,6 +99,45 @@ class QuasiStaticModel:
         # Lower ends of the load-holding bands at v = 0 (design note section 6).
         self._hold_hi = p.A_h * min(self.P_s0, p.P_hM)
         self._hold_lo = -p.A_r * min(self.P_s0, p.P_rM)
+        # The flow-gain shape (an extension): with g = 1 the opening is the command itself and
+        # every method below is the paper's model bit for bit.
+        self._shaped = p.flow_gain != 1.0
+        self._g = p.flow_gain
+        self._c2 = (1.0 - p.flow_gain) / p.flow_gain_knee
+        self._knee = p.flow_gain_knee
+
+    # ------------------------------------------------------------------ flow-gain shape
+    def opening(self, u):
+        """
+        Return the effective opening ``w(u)`` in [-1, 1] of the main valves for a command ``u``.
+
+        ``w = sign(u) |u| (g + (1 - g) min(1, |u| / knee))`` with ``g = flow_gain`` and
+        ``knee = flow_gain_knee``: a valve that passes ``g`` times its nominal flow at tiny
+        openings and its nominal flow from ``knee`` on (continuous, strictly increasing,
+        ``w(+-1) = +-1``). Eqs. (3)-(6) hold with ``w`` in place of ``u``; with ``g = 1`` (the
+        default) ``w = u``, the paper's model.
+        """
+        if not self._shaped:
+            return u
+        a = abs(u)
+        w = a * (self._g + (1.0 - self._g) * min(1.0, a / self._knee))
+        return w if u >= 0.0 else -w
+
+    def command(self, w):
+        """
+        Return the command ``u`` whose effective opening is ``w`` (the inverse of :meth:`opening`).
+
+        Below the knee ``w = g |u| + c |u|^2`` with ``c = (1 - g) / knee``, solved in the
+        cancellation-free form ``|u| = 2 |w| / (g + sqrt(g^2 + 4 c |w|))``; above it ``u = w``.
+        """
+        if not self._shaped:
+            return w
+        a = abs(w)
+        if a >= self._knee:
+            u = a
+        else:
+            u = 2.0 * a / (self._g + math.sqrt(self._g * self._g + 4.0 * self._c2 * a))
+        return u if w >= 0.0 else -u
 
     # ------------------------------------------------------------------ circuit pieces
     def force_limits(self):
@@ -118,6 +167,7 @@ class QuasiStaticModel:
         _check_finite('u', u)
         if abs(u) > 1.0:
             raise ValueError(f'u must be in [-1, 1], got {u!r}')
+        u = self.opening(u)
         if u > 0.0:
             if v > 0.0:
                 f = self._force_extending(v, u)
@@ -172,6 +222,10 @@ class QuasiStaticModel:
         For ``u > 0`` the smallest ``v`` with ``Gamma(v, u) = -F_rM``; for ``u < 0`` the largest
         ``v`` with ``Gamma(v, u) = F_hM``. Zero for ``u = 0``.
         """
+        return self._wall_velocity(self.opening(u))
+
+    def _wall_velocity(self, u):
+        # u is the effective opening here (as in every private method).
         p = self.params
         if u > 0.0:
             cu = self._c_ph * u
@@ -196,6 +250,7 @@ class QuasiStaticModel:
             raise ValueError(f'u must be in [-1, 1], got {u!r}')
         if f > self.F_hM or f < -self.F_rM:
             return None
+        u = self.opening(u)
         if u == 0.0:
             if f == self.F_hM:
                 return (-INF, 0.0)
@@ -206,18 +261,20 @@ class QuasiStaticModel:
             if f == self.F_hM:
                 return (-INF, 0.0)
             if f == -self.F_rM:
-                return (self.wall_velocity(u), INF)
+                return (self._wall_velocity(u), INF)
             if f >= self._hold_hi:
                 return (0.0, 0.0)
-            v = self._bisect(lambda x: self._force_extending(x, u) - f, 0.0, self.wall_velocity(u))
+            v = self._bisect(lambda x: self._force_extending(x, u) - f, 0.0,
+                             self._wall_velocity(u))
             return (v, v)
         if f == -self.F_rM:
             return (0.0, INF)
         if f == self.F_hM:
-            return (-INF, self.wall_velocity(u))
+            return (-INF, self._wall_velocity(u))
         if f <= self._hold_lo:
             return (0.0, 0.0)
-        v = -self._bisect(lambda s: f - self._force_retracting(s, -u), 0.0, -self.wall_velocity(u))
+        v = -self._bisect(lambda s: f - self._force_retracting(s, -u), 0.0,
+                          -self._wall_velocity(u))
         return (v, v)
 
     @staticmethod
@@ -241,14 +298,16 @@ class QuasiStaticModel:
         Exact closed form of design note 8.2: at fixed ``v`` the force is piecewise linear in
         ``y = 1/u^2``, so the segment where it passes ``f`` is interpolated exactly.
         ``v`` in m/s, ``f`` in N. ``at_wall`` overrides the model's wall choice. Every finite
-        input gives a command in [-1, 1]; a non-finite one raises ``ValueError``.
+        input gives a command in [-1, 1]; a non-finite one raises ``ValueError``. With a
+        flow-gain shape the opening found is turned into its command (:meth:`command`), so
+        ``lam(theta_s(v, f), f)`` is still ``v``.
         """
         if v == 0.0:
             return 0.0
         if not (math.isfinite(v) and math.isfinite(f)):
             raise ValueError(f'theta_s needs finite v and f, got v={v!r}, f={f!r}')
         try:
-            return self._theta_s(v, f, at_wall)
+            return self.command(self._theta_s(v, f, at_wall))
         except ZeroDivisionError:
             # |v| so small that the orifice terms underflow to 0: the opening that passes it
             # is 0 in the limit (theta_s(0, f) = 0).
