@@ -81,6 +81,7 @@ _RETURN_MOVES = 3
 _STEP_MOVES = 5
 _MIN_PULSE = 0.25       # s: the shortest pulse that reaches a steady speed (~20 Hz spool)
 _IN_FLIGHT = 0.25       # the commands in flight may add at most this part of a force step
+_MIN_EFFICIENCY = 0.02  # the least part of the free-space speed a press is planned to make
 
 
 def _option(name, value, lo=0.0, hi=1e9, lo_open=True):
@@ -171,6 +172,7 @@ class IdentificationExcitation:
         self.points = []
         self._f = self._v = self._p = 0.0
         self._contact = False
+        self._detected = None
         self._efficiency = 1.0
         self._state = INITIAL_STATE
         self._program = self._run()
@@ -208,16 +210,24 @@ class IdentificationExcitation:
 
     @property
     def stiffness(self):
-        """Return the slope of the static contact points (N/m), or NaN before two of them."""
-        if len(self.points) < 2:
+        """
+        Return the slope of the contact points so far (N/m), or NaN before it is measurable.
+
+        The points are the static ones and the point where contact was detected (moving at
+        the approach speed, so a little friction in it: good enough to plan the presses).
+        """
+        pts = ([self._detected] if self._detected else []) + [(p, f) for p, f, _ in
+                                                                self.points]
+        if len(pts) < 2:
             return math.nan
-        ps = [p for p, _, _ in self.points]
-        fs = [f for _, f, _ in self.points]
+        ps = [p for p, _ in pts]
+        fs = [f for _, f in pts]
         pm, fm = sum(ps) / len(ps), sum(fs) / len(fs)
         sxx = sum((p - pm) ** 2 for p in ps)
-        if sxx <= (0.5 * self.still_speed * self.still_time) ** 2:
+        if sxx <= (0.1 * self.still_speed * self.still_time) ** 2 * len(ps):
             return math.nan
-        return sum((p - pm) * (f - fm) for p, f in zip(ps, fs)) / sxx
+        k = sum((p - pm) * (f - fm) for p, f in zip(ps, fs)) / sxx
+        return k if k > 0.0 else math.nan
 
     # ------------------------------------------------------------------ the run
     def _stop(self, why):
@@ -266,6 +276,7 @@ class IdentificationExcitation:
                        'start position')
             yield from self._closed()
         p_contact = self._p
+        self._detected = (self._p, self._f)
         self._contact = True
         yield from self._wait((self._p, self._f), onset=0)
         self.points.append(self._still + (1,))
@@ -336,7 +347,7 @@ class IdentificationExcitation:
         # changed (a small press changes the force more visibly than the position). In free
         # space the force changes before the rod moves, so it does not count there.
         return (abs(self._p - start[0]) > self.still_speed * self.still_time
-                or (self._contact and abs(self._f - start[1]) > self.contact_force))
+                or (self._contact and abs(self._f - start[1]) > 0.5 * self.force_tolerance))
 
     def _still_window(self, ps, fs):
         # Still: the position (and in contact the force) steady over the window.
@@ -369,8 +380,8 @@ class IdentificationExcitation:
 
         ``efficiency``: the part of the free-space speed the rod is expected to make (in
         contact the oil's compression takes part of the flow). Returns the efficiency the move
-        made (displacement over the free-space speed times the time held), or None if it
-        did not respond.
+        made (displacement over the free-space speed times the time held), or None if nothing
+        was commanded (no measured speed for the direction, or a guard tripped at once).
         """
         u, speed = self._opening_for(distance, speed_limit / efficiency)
         if u == 0.0:
@@ -378,8 +389,8 @@ class IdentificationExcitation:
         seconds = fraction * abs(distance) / (speed * efficiency)
         start = (self._p, self._f)
         n, onset = yield from self._hold(u, seconds, guard, start)
-        onset = yield from self._wait(start, n, onset)
-        if n == 0 or onset is None:
+        yield from self._wait(start, n, onset)
+        if n == 0:
             return None
         return (self._p - start[0]) / (math.copysign(speed, u) * n * self.params.period)
 
@@ -443,4 +454,4 @@ class IdentificationExcitation:
                 self.points.append(self._still + (1 if error > 0.0 else -1,))
                 # In contact the rod makes W / (W + K_r) of the free-space speed (and less at
                 # the tiniest openings): learn it, within sane bounds.
-                self._efficiency = min(1.0, max(0.1, made))
+                self._efficiency = min(1.0, max(_MIN_EFFICIENCY, made))
