@@ -28,6 +28,8 @@ controller:
     actuator.a_b: 8.2e-06
     actuator.C: 0.6
     actuator.rho: 880.0
+    actuator.flow_gain: 1.0
+    actuator.flow_gain_knee: 1.0
     sensor_timeout: 0.1
     start_armed: true
     lockstep: false

@@ -18,6 +18,11 @@ from hydro_force_control.spec import check_field_ranges, check_finite as _check_
 
 INF = math.inf
 
+#: The fields of :class:`ActuatorParams` that only the controller's model has: the simulated
+#: plant's valve has its own flow-gain fields (``PlantParams.flow_gain``, ``flow_gain_knee``),
+#: so the plant node does not declare these (a value there would change nothing).
+MODEL_ONLY_FIELDS = ('flow_gain', 'flow_gain_knee')
+
 
 @dataclass(frozen=True)
 class ActuatorParams:
@@ -39,7 +44,8 @@ class ActuatorParams:
         of the paper's model, see :meth:`QuasiStaticModel.opening`): the effective opening of
         a command ``u`` is ``|u| (g + (1 - g) min(1, |u| / knee))``, so the valve passes ``g``
         times the nominal flow at tiny openings and the nominal flow from ``knee`` on. The
-        defaults ``g = 1`` (any knee) give the paper's model exactly: opening = ``|u|``.
+        defaults ``g = 1`` (any knee) give the paper's model exactly: opening = ``|u|``. The
+        controller's model only (:data:`MODEL_ONLY_FIELDS`): the simulated plant has its own.
 
     """
 

@@ -19,9 +19,9 @@ scenario:
   target: {steps: {levels: [0.0], times: [0.0]}}
   algorithm:
     name: identify
-    amplitude_min: 0.02
+    amplitude_min: 0.01
     amplitude_max: 0.1
-    amplitude_count: 4.0
+    amplitude_count: 5.0
     pulse_time: 0.4
     pulse_travel: 0.01
     travel: 0.05

@@ -20,7 +20,7 @@ from typing import NamedTuple
 from hydro_force_control.algorithms import ALGORITHMS
 from hydro_force_control.control_loop import ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
-from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.hydraulics import ActuatorParams, MODEL_ONLY_FIELDS
 from hydro_force_control.text import markdown_table
 
 INF = math.inf
@@ -239,6 +239,11 @@ def relay_specs():
     return list(RELAY_WIRING)
 
 
+#: Rows of the plant's ``actuator`` it does not have: the valve model's flow-gain shape (the
+#: plant's valve has ``flow_gain`` and ``flow_gain_knee`` of its own).
+PLANT_EXCLUDED = tuple('actuator.' + name for name in MODEL_ONLY_FIELDS)
+
+
 def plant_specs(preset='paper_lab', environment='rubber'):
     """
     Return the plant node's rows: ``preset``, ``environment``, the preset's fields, wiring.
@@ -248,7 +253,8 @@ def plant_specs(preset='paper_lab', environment='rubber'):
     ``sim.plant.PRESETS`` as they are when this is called.
     """
     from hydro_force_control.sim.plant import PlantParams, PRESETS
-    rows = dataclass_specs(PlantParams.preset(preset, environment=environment))
+    rows = [s for s in dataclass_specs(PlantParams.preset(preset, environment=environment))
+            if s.name not in PLANT_EXCLUDED]
     selector = wiring('preset', 'paper_lab', 'PlantParams preset supplying the defaults '
                       f"({', '.join(PRESETS)})", read_only=True)
     selectors = [selector] + [

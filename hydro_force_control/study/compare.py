@@ -83,11 +83,13 @@ def load_config(path=CONFIG_PATH, quick=False):
                 'stiffness_sweep', 'chirp'):
         if key not in spec:
             raise ValueError(f'{path}: missing key {key!r}')
-    # Every registered algorithm takes part: the file gives labels and settings to those that
-    # need them (the paper's two variants); any other one runs under its registry name.
+    # Every registered force controller takes part: the file gives labels and settings to
+    # those that need them (the paper's two variants); any other one runs under its registry
+    # name. An excitation (the identification run) tracks no target: it does not compete.
     listed = {c.get('algorithm') for c in spec['controllers']}
     spec['controllers'] = list(spec['controllers']) + [
-        {'label': name, 'algorithm': name} for name in ALGORITHMS if name not in listed]
+        {'label': name, 'algorithm': name} for name, entry in ALGORITHMS.items()
+        if name not in listed and entry.kind == 'force control']
     labels = [c.get('label') for c in spec['controllers']]
     if PAPER_LABEL not in labels:
         raise ValueError(f'{path}: controllers must include {PAPER_LABEL!r}')

@@ -115,7 +115,8 @@ class Pulse(NamedTuple):
     ``index`` of its first sample, opening ``u``, ``samples`` held; ``delay`` (s) of the steady
     motion's line, ``onset`` (s) to the first motion of two encoder steps, steady ``speed``
     (m/s, signed) with ``speed_sigma``, mean ``force`` (N) over the steady window; ``used``
-    False when the steady window was too short (``why``).
+    False when the steady window was too short (``why``). ``kind`` is ``'pulse'``, or
+    ``'approach'`` for the slow approach to contact (a speed at a tiny opening, no delay).
     """
 
     index: int
@@ -129,6 +130,7 @@ class Pulse(NamedTuple):
     window: Tuple[int, int]
     used: bool
     why: str = ''
+    kind: str = 'pulse'
 
 
 class FlowFit(NamedTuple):
@@ -199,12 +201,13 @@ def encoder_resolution(position):
     return float(np.min(steps)) if len(steps) else 1e-9
 
 
-def command_runs(u, active):
+def command_runs(u, active, tail=False):
     """
     Return ``(start, samples)`` of every run of one constant non-zero command from rest.
 
-    A run starts after a zero command and ends before one, all inside the active part;
-    saturated commands (|u| >= 1) are not open-loop pulses and are left out.
+    A run starts after a zero command and ends before one, all inside the active part
+    (with ``tail``, a last run may also end at another command: the approach that follows
+    the pulses); saturated commands (|u| >= 1) are not open-loop pulses and are left out.
     """
     u = np.asarray(u, dtype=float)
     active = np.asarray(active, dtype=bool)
@@ -216,7 +219,7 @@ def command_runs(u, active):
             j = k
             while j < n and u[j] == u[k] and active[j]:
                 j += 1
-            if j < n and u[j] == 0.0:
+            if j < n and (u[j] == 0.0 or tail):
                 runs.append((k, j - k))
             k = j
         else:
@@ -288,26 +291,66 @@ def measure_pulse(data, start, samples, end, resolution):
 
 def free_pulses(data, contact_index, resolution):
     """
-    Return the :class:`Pulse` of every open-loop pulse in free space.
+    Return the :class:`Pulse` of every open-loop pulse in free space, then the approach's.
 
-    The pulses are the runs from rest before the approach (the first run longer than the
-    run's ``pulse_time``) and before the contact, with at least ``amplitude_min``: the
-    approach's and the press steps' tiny openings are not free-space pulses.
+    The approach is the last run from rest that starts before the contact; the pulses (and
+    the return moves, the same openings) are the runs before it with at least
+    ``amplitude_min``. The approach (:func:`approach_speed`) adds the speed at its tiny
+    opening, which pins the flow gain where the controller works (the press steps' openings
+    are in contact: not used).
     """
-    T = data.period
-    longest = int(math.ceil(_option(data, 'pulse_time', 0.4) / T - 1e-9)) + 1
     smallest = 0.999 * _option(data, 'amplitude_min', 0.02)
-    runs = []
-    for start, samples in command_runs(data.u, data.active):
-        if samples > longest or start + samples >= contact_index:
-            break
-        if abs(data.u[start]) >= smallest:
-            runs.append((start, samples))
+    runs = [r for r in command_runs(data.u, data.active, tail=True) if r[0] < contact_index]
+    if not runs:
+        return []
+    approach = runs.pop()
+    runs = [r for r in runs if abs(data.u[r[0]]) >= smallest]
     pulses = []
     for i, (start, samples) in enumerate(runs):
-        end = runs[i + 1][0] if i + 1 < len(runs) else contact_index
+        end = runs[i + 1][0] if i + 1 < len(runs) else approach[0]
         pulses.append(measure_pulse(data, start, samples, end, resolution))
-    return pulses
+    slow = approach_speed(data, approach, resolution)
+    return pulses + ([slow] if slow is not None else [])
+
+
+#: Time from the approach's first motion to the start of its speed window (s): its tiny
+#: opening builds the pressures slowly.
+APPROACH_SETTLE = 0.3
+
+
+def approach_speed(data, run, resolution):
+    """
+    Return the approach ``run = (start, samples)`` as a :class:`Pulse` (kind ``'approach'``).
+
+    Its speed is fitted from ``APPROACH_SETTLE`` after its first motion until the force rises
+    by half the run's ``contact_force`` (the contact), over at least 20 samples; None when
+    the run is no extension or too short for that.
+    """
+    k, samples = run
+    j = k + samples
+    u = float(data.u[k])
+    if u <= 0.0:
+        return None
+    d = data.position[k:j] - data.position[k]
+    moved = np.nonzero(d > 2.0 * resolution)[0]
+    if len(moved) == 0:
+        return None
+    a = int(moved[0]) + int(round(APPROACH_SETTLE / data.period))
+    if a + 20 >= samples:
+        return None
+    f = data.f[k:j]
+    rise = np.nonzero(f[a:] > np.median(f[a:a + 20])
+                      + 0.5 * _option(data, 'contact_force', 60.0))[0]
+    b = a + int(rise[0]) if len(rise) else samples
+    if b - a < 20:
+        return None
+    tt = data.t[k:j] - data.t[k]
+    (slope, _), cov = np.polyfit(tt[a:b], d[a:b], 1, cov=True)
+    if not slope > 0.0:
+        return None
+    return Pulse(k, u, samples, math.nan, float(tt[int(moved[0])]), float(slope),
+                 float(math.sqrt(max(cov[0, 0], 0.0))), float(np.mean(f[a:b])),
+                 (k + a, k + b), True, kind='approach')
 
 
 # --------------------------------------------------------------------------- flow
@@ -397,7 +440,7 @@ def fit_mass(data, pulses):
     T = data.period
     rows, ys = [], []
     for p in pulses:
-        if not p.used:
+        if not p.used or p.kind != 'pulse':
             continue
         lo, hi = p.index, min(p.window[1] + int(round(0.1 / T)), len(data.t))
         if hi - lo < 9:
@@ -511,13 +554,16 @@ def tuned_controller(base, deadtime, stiffness, mass, hydraulic_stiffness=None):
     Return ``(ControllerParams, recommendation)``: ``base`` tuned for the identified values.
 
     ``T^_d`` = ``deadtime``, ``K^_r`` = ``stiffness``, ``M^`` = ``mass``, the stabilizer on,
-    and ``B_x`` the smallest proxy viscosity with ``PHASE_MARGIN_DEG`` at the deadtime
-    (``analysis.recommend``, the ``tune`` recommendation; ``W_0`` defaults to ``tune``'s).
+    and ``B_x`` the smallest proxy viscosity with ``PHASE_MARGIN_DEG`` at the deadtime plus
+    half a control period (the zero-order hold of the sampled controller delays by ``T / 2``
+    on average, which matters at short deadtimes): ``analysis.recommend``, what ``tune``
+    prints, with ``W_0`` (default ``tune``'s) and the plant viscosity of ``tune``.
     """
     rig = analysis.PAPER_RIG
     w0 = rig['W_0'] if hydraulic_stiffness is None else hydraulic_stiffness
-    rec = analysis.recommend(deadtime, PHASE_MARGIN_DEG, M=max(mass, 1e-3), B=rig['B'],
-                             M_x=base.proxy_mass, K_r=stiffness, W_0=w0)
+    rec = analysis.recommend(deadtime + 0.5 * base.period, PHASE_MARGIN_DEG,
+                             M=max(mass, 1e-3), B=rig['B'], M_x=base.proxy_mass,
+                             K_r=stiffness, W_0=w0)
     params = replace(base, estimated_deadtime=float(min(deadtime, 10.0)),
                      estimated_stiffness=float(stiffness), estimated_mass=float(max(mass, 0.0)),
                      proxy_viscosity=float(rec.B_x), stabilizer_enabled=True)
@@ -543,8 +589,9 @@ def identify(data):
             f'{len(pulses)} pulses, none with a steady speed ({pulses[0].why}): lengthen '
             'the pulses (options pulse_time, pulse_travel)')
     flow = fit_flow(used, data.actuator)
-    delays = np.array([p.delay for p in used])
-    onsets = np.array([p.onset for p in used])
+    timed = [p for p in used if p.kind == 'pulse']
+    delays = np.array([p.delay for p in timed])
+    onsets = np.array([p.onset for p in timed])
     n = len(delays)
     deadtime = Estimate(float(np.mean(delays)), float(np.std(delays, ddof=1) / math.sqrt(n))
                         if n > 1 else math.nan, 's',
@@ -701,7 +748,8 @@ def report_markdown(ident, data, images=(), notes=()):
                          else '', '', '', '', '', '', p.why))
             continue
         vm, vs = model_speed(model, p.u, p.force), model_speed(sheet, p.u, p.force)
-        prow.append((f'{p.u:+.4g}', f'{1e3 * p.onset:.1f}', f'{1e3 * p.delay:.1f}',
+        prow.append((f'{p.u:+.4g}', f'{1e3 * p.onset:.1f}',
+                     f'{1e3 * p.delay:.1f}' if p.kind == 'pulse' else 'approach',
                      f'{p.force:.1f}', f'{1e3 * p.speed:.2f}', f'{1e3 * vm:.2f}',
                      f'{100.0 * res[p.index]:+.1f}', f'data sheet {1e3 * vs:.2f} mm/s'))
     lines += ['## Free-space pulses and the flow fit', '',
@@ -789,7 +837,7 @@ def plot_identification(ident, data, out_dir):
 
     fig, ax = plt.subplots(figsize=(8, 5))
     T = data.period
-    for i, p in enumerate(used):
+    for i, p in enumerate(u for u in used if u.kind == 'pulse'):
         lo, hi = p.index, min(p.window[1] + int(round(0.1 / T)), len(data.t))
         tt = data.t[lo:hi] - data.t[lo]
         d = 1e3 * (data.position[lo:hi] - data.position[lo])
@@ -934,14 +982,21 @@ def flow_errors(actuator, plant, openings=FLOW_CHECK):
     return out
 
 
+#: The closed loop of the goal: E3's levels (200 and 700 N) with 10 s plateaus, long enough
+#: for every tuned loop to settle, so that the last 2 s of each measure the steady error.
+CLOSED_LOOP_LEVELS = (0.0, 200.0, 700.0, 200.0, 700.0)
+CLOSED_LOOP_TIMES = (0.0, 2.0, 12.0, 22.0, 32.0)
+CLOSED_LOOP_DURATION = 42.0
+
+
 def closed_loop_scenario(plant, software, controller, actuator, name='closed loop'):
-    """Return the E3 step profile (200/700 N, 5 s plateaus) on ``plant`` with a controller."""
+    """Return the goal's step profile (:data:`CLOSED_LOOP_LEVELS`) on ``plant``."""
     from hydro_force_control.sim.scenario import Scenario
     from hydro_force_control.target import TargetProfile
     return Scenario(controller=controller, plant=plant, deadtime=software, actuator=actuator,
-                    target=TargetProfile.steps([0.0, 200.0, 700.0, 200.0, 700.0],
-                                               [0.0, 2.0, 7.0, 12.0, 17.0]),
-                    start_time=2.0, duration=22.0, name=name)
+                    target=TargetProfile.steps(list(CLOSED_LOOP_LEVELS),
+                                               list(CLOSED_LOOP_TIMES)),
+                    start_time=2.0, duration=CLOSED_LOOP_DURATION, name=name)
 
 
 def identification_scenario(plant, software, base=None):
@@ -961,7 +1016,8 @@ def evaluate_plant(plant, software, base=None):
     at :data:`FLOW_CHECK`, the mass, the identification run's duration (to its last command)
     and whether it reached a relief; and the closed loop (E3 steps) with the identified
     ``controller.yaml`` against the same rule given the true values: steady RMS errors, their
-    ratio and contact losses of each.
+    ratio, contact losses, settling times and overshoots of each; and for reference the
+    shipped controller (data-sheet valve, the paper's ``B_x``) with the true ``T^_d``.
     """
     from hydro_force_control.sim.simulation import simulate
     from hydro_force_control.study.metrics import evaluate
@@ -974,12 +1030,16 @@ def evaluate_plant(plant, software, base=None):
     k_true = plant.environment_stiffness
     flow = flow_errors(ident.actuator, plant)
     truth_ctrl, _ = tuned_controller(scenario.controller, td_true, k_true, plant.mass)
+    # For reference: the shipped controller.yaml (the paper's values and data-sheet valve)
+    # with the true deadtime as its estimate, what a user without identify would run.
+    sheet_ctrl = replace(ControllerParams(), estimated_deadtime=td_true)
     runs = {}
     for name, ctrl, act in (('identified', ident.controller, ident.actuator),
-                            ('true', truth_ctrl, true_actuator(plant))):
+                            ('true', truth_ctrl, true_actuator(plant)),
+                            ('data sheet', sheet_ctrl, ActuatorParams())):
         s = closed_loop_scenario(plant, software, ctrl, act, name)
         runs[name] = evaluate(simulate(s), s)
-    ident_m, true_m = runs['identified'], runs['true']
+    ident_m, true_m, sheet_m = runs['identified'], runs['true'], runs['data sheet']
     return {
         'flow_gain': plant.flow_gain, 'transport_delay': plant.transport_delay,
         'software_deadtime': software, 'stiffness': k_true,
@@ -999,6 +1059,109 @@ def evaluate_plant(plant, software, base=None):
         'steady_ratio': ident_m['steady_rms_max'] / true_m['steady_rms_max'],
         'contact_losses': ident_m['contact_losses'],
         'contact_losses_true': true_m['contact_losses'],
+        'settling_time': ident_m['settling_time_max'],
+        'settling_time_true': true_m['settling_time_max'],
+        'overshoot': ident_m['overshoot_max_pct'], 'overshoot_true': true_m['overshoot_max_pct'],
+        'steady_rms_sheet': sheet_m['steady_rms_max'],
+        'contact_losses_sheet': sheet_m['contact_losses'],
+        'overshoot_sheet': sheet_m['overshoot_max_pct'],
         'proxy_viscosity': ident.controller.proxy_viscosity,
         'proxy_viscosity_true': truth_ctrl.proxy_viscosity,
     }
+
+
+# --------------------------------------------------------------------------- the goals
+#: The issue's goals: relative errors of T_d, K_r and the steady flow at |u| <= 0.1, and the
+#: closed loop's steady-error ratio (identified / true values).
+GOALS = {'deadtime_error': 0.10, 'stiffness_error': 0.15, 'flow_error_max': 0.15,
+         'steady_ratio': 1.2}
+DOC_BEGIN = '<!-- BEGIN GENERATED: python -m hydro_force_control.study.identify -->'
+DOC_END = '<!-- END GENERATED -->'
+
+
+def _evaluate_seeded(job):
+    seed, index = job
+    rng = np.random.default_rng(seed)
+    for _ in range(index + 1):
+        plant, software = random_plant(rng)
+    return evaluate_plant(plant, software)
+
+
+def evaluate_random_plants(count=20, seed=0, jobs=1):
+    """Return :func:`evaluate_plant` of ``count`` plants from :func:`random_plant` (``seed``)."""
+    work = [(seed, i) for i in range(count)]
+    if jobs > 1:
+        import multiprocessing
+        with multiprocessing.get_context('spawn').Pool(jobs) as pool:
+            return pool.map(_evaluate_seeded, work)
+    return [_evaluate_seeded(w) for w in work]
+
+
+def goal_table(results):
+    """Return the markdown table of :func:`evaluate_random_plants` and a summary line."""
+    rows = []
+    for i, r in enumerate(results):
+        rows.append((
+            i, f'{r["flow_gain"]:.2f}', f'{1e3 * r["transport_delay"]:.0f}',
+            f'{r["software_deadtime"]:.2f}', f'{r["stiffness"]:.3g}', f'{r["friction"]:.0f}',
+            f'{100 * r["air_fraction"]:.1f}',
+            f'{r["deadtime_true"]:.3f}', f'{100 * r["deadtime_error"]:+.1f}',
+            f'{100 * r["stiffness_error"]:+.1f}', f'{100 * r["flow_error_max"]:.1f}',
+            f'{r["steady_rms"]:.1f} / {r["steady_rms_true"]:.1f}', f'{r["steady_ratio"]:.2f}',
+            f'{r["contact_losses"]} / {r["contact_losses_true"]}',
+            f'{r["settling_time"]:.1f} / {r["settling_time_true"]:.1f}',
+            f'{r["steady_rms_sheet"]:.0f}, {r["contact_losses_sheet"]}, '
+            f'{r["overshoot_sheet"]:.0f}', f'{r["run_duration"]:.1f}'))
+    table = markdown_table(
+        ('plant', 'g', 'transport (ms)', 'software (s)', 'K_r (N/m)', 'F_c (N)', 'air (%)',
+         'true T_d (s)', 'T_d error (%)', 'K_r error (%)', 'flow error max (%)',
+         'steady RMS identified / true (N)', 'ratio', 'contact losses', 'settling (s)',
+         'data sheet: RMS (N), losses, overshoot (%)', 'run (s)'), rows)
+    n = len(results)
+
+    def worst(key):
+        return max(abs(r[key]) for r in results)
+
+    met = {k: sum(abs(r[k]) <= g for r in results) for k, g in GOALS.items()}
+    summary = (
+        f'{n} plants: T_d error max {100 * worst("deadtime_error"):.1f} % '
+        f'({met["deadtime_error"]}/{n} within 10 %), K_r error max '
+        f'{100 * worst("stiffness_error"):.1f} % ({met["stiffness_error"]}/{n} within 15 %), '
+        f'flow error max {100 * worst("flow_error_max"):.1f} % '
+        f'({met["flow_error_max"]}/{n} within 15 %); closed loop: steady-error ratio max '
+        f'{worst("steady_ratio"):.2f} ({met["steady_ratio"]}/{n} at most 1.2), contact '
+        f'losses {sum(r["contact_losses"] for r in results)} (true values: '
+        f'{sum(r["contact_losses_true"] for r in results)}); identification run '
+        f'{min(r["run_duration"] for r in results):.1f}-'
+        f'{max(r["run_duration"] for r in results):.1f} s, relief reached in '
+        f'{sum(r["run_relief"] for r in results)}.')
+    return table, summary
+
+
+def main(argv=None):
+    """Print (or write into docs/identify.md with ``--doc``) the goals over random plants."""
+    import argparse
+    from pathlib import Path
+    p = argparse.ArgumentParser(prog='python -m hydro_force_control.study.identify',
+                                description=main.__doc__)
+    p.add_argument('--plants', type=int, default=20)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--jobs', type=int, default=1)
+    p.add_argument('--doc', help='rewrite the generated block of this markdown file')
+    args = p.parse_args(argv)
+    table, summary = goal_table(evaluate_random_plants(args.plants, args.seed, args.jobs))
+    text = (f'{DOC_BEGIN}\n`--plants {args.plants} --seed {args.seed}`: {summary}\n\n{table}\n'
+            f'{DOC_END}')
+    if args.doc:
+        path = Path(args.doc)
+        old = path.read_text()
+        if DOC_BEGIN not in old or DOC_END not in old:
+            p.error(f'{path} has no generated block ({DOC_BEGIN} ... {DOC_END})')
+        head, rest = old.split(DOC_BEGIN, 1)
+        path.write_text(head + text + rest.split(DOC_END, 1)[1])
+    print(text)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -36,7 +36,7 @@ from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.interfaces import RECORD_REQUIRED, TRUTH_FIELDS
 from hydro_force_control.ros.nodegraph import (LAUNCH_ARGUMENTS, NODES, render_params_yaml,
                                                ros_arguments)
-from hydro_force_control.ros.parameters import dataclass_specs
+from hydro_force_control.ros.parameters import dataclass_specs, PLANT_EXCLUDED
 import yaml
 
 
@@ -72,7 +72,8 @@ def scenario_params_files(scenario, directory, lockstep):
             'target': _target_spec(scenario.target), 'start_time': scenario.start_time,
             'duration': scenario.duration}}))
         controller['target_scenario'] = str(target_file)
-    plant = {s.name: s.default for s in dataclass_specs(scenario.plant)}
+    plant = {s.name: s.default for s in dataclass_specs(scenario.plant)
+             if s.name not in PLANT_EXCLUDED}
     plant.update(lockstep_period=scenario.controller.period,
                  lockstep_duration=float(scenario.duration), lockstep_autostart=not lockstep)
     relay = {'deadtime': float(scenario.deadtime), 'period': scenario.controller.period}

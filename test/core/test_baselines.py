@@ -197,7 +197,9 @@ def test_state_fields_and_command_range(name):
 
 # ---------------------------------------------------------------- registry
 def test_registry_has_the_paper_and_every_baseline():
-    assert set(ALGORITHMS) == {'paper', *BASELINES}
+    # ... and the identification run, the one algorithm of another kind (its own commands).
+    assert set(ALGORITHMS) == {'paper', 'identify', *BASELINES}
+    assert {n for n, e in ALGORITHMS.items() if e.kind != 'force control'} == {'identify'}
     kinds = {'proxy_large_bx': ProxyLargeBx, 'smith': SmithPredictorProxy,
              'admittance': AdmittanceController, 'pi': PIForceController}
     for name, cls in kinds.items():

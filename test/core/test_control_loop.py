@@ -159,7 +159,9 @@ def test_an_interlock_closes_the_valve_and_resets_on_release():
 @pytest.mark.parametrize('name', sorted(ALGORITHMS))
 def test_every_registered_algorithm_runs_in_the_loop(name):
     loop = ControlLoop(settings=LoopSettings(algorithm=name))
-    for k in range(5):
+    # An excitation (the identification run) first holds the valve closed to settle (0.5 s).
+    cycles = 5 if ALGORITHMS[name].kind == 'force control' else 60
+    for k in range(cycles):
         c = feed(loop, k)
     assert c.active and -1.0 <= c.u <= 1.0 and c.u != 0.0
 
