@@ -15,6 +15,7 @@ CONSOLE_SCRIPTS = [
     'bringup = hydro_force_control.tools.bringup:main',
     'bag = hydro_force_control.tools.bag:main',
     'tune = hydro_force_control.tools.tune:main',
+    'identify = hydro_force_control.tools.identify:main',
     'experiments = hydro_force_control.tools.experiments:main',
     'version = hydro_force_control.tools.version:main',
 ]

@@ -632,13 +632,18 @@ def controller_values(ident, recorded=None):
     Return the identified controller's ROS parameters (``{name: value}``).
 
     The recorded parameters of the run (``recorded``, ROS names) are kept except the run's
-    wiring (:data:`WIRING`) and the algorithms' options; the identified values replace theirs
-    and ``algorithm`` is ``'paper'``, so the file runs the paper's controller (eq. 36).
+    wiring (:data:`WIRING`); the algorithm options the run had set (``identify.*``) become
+    NaN, "not set", so that the file also applies over the run's recorded parameters
+    (``bag replay --params``); the identified values replace theirs and ``algorithm`` is
+    ``'paper'``, so the file runs the paper's controller (eq. 36).
     """
     from dataclasses import fields
     out = {}
     for name, value in (recorded or {}).items():
-        if name in WIRING or '.' in name and not name.startswith('actuator.'):
+        if name in WIRING:
+            continue
+        if '.' in name and not name.startswith('actuator.'):
+            out[name] = math.nan        # an algorithm option of the run: not set
             continue
         out[name] = value
     for f in fields(ident.controller):
@@ -647,6 +652,18 @@ def controller_values(ident, recorded=None):
         out[f'actuator.{f.name}'] = getattr(ident.actuator, f.name)
     out['algorithm'] = 'paper'
     return out
+
+
+def params_file_text(values, node='controller'):
+    """
+    Return ``values`` as a ROS params file; NaN (an unset option) is written ``.nan``.
+
+    Floats keep their exact value; ``rcl`` and the package's YAML readers read ``.nan`` as
+    the NaN that means "not set" for an algorithm option.
+    """
+    import yaml
+    return yaml.safe_dump({node: {'ros__parameters': dict(sorted(values.items()))}},
+                          sort_keys=False)
 
 
 def sequence_lag(commands, delayed, max_lag=1000):

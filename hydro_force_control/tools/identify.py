@@ -52,14 +52,20 @@ def _parser():
     p = _Parser(prog='identify', description=__doc__.splitlines()[1])
     p.add_argument('bag', help='rosbag2 directory of an identification run')
     p.add_argument('--out', required=True, help='output directory (new or empty)')
+    p.add_argument('--params', nargs='+', default=[], metavar='YAML',
+                   help="the run's controller params files, applied over the recorded "
+                   "parameters (ros2 bag record stores none; 'bag record' does)")
     p.add_argument('--no-plots', action='store_true', help='write report.md without the plots')
     return p
 
 
-def _config(rec):
-    """Return the recorded ReplayConfig, the recorded values and a note on their source."""
+def _config(rec, params_files=()):
+    """Return the run's ReplayConfig, its parameter values and a note on their source."""
     from hydro_force_control.bag.replay import replay_config
+    from hydro_force_control.bag.storage import load_params_files
     values = dict(rec.parameters)
+    if params_files:
+        values.update(load_params_files(params_files))
     algorithm = values.get('algorithm')
     if algorithm is not None and algorithm != 'identify':
         raise IdentificationError(
@@ -67,7 +73,7 @@ def _config(rec):
             "record one with algorithm 'identify' (config/scenarios/identify.yaml)")
     note = '' if values else ('the bag carries no controller parameters: the package '
                               "defaults are assumed (record with 'bag record', which stores "
-                              'them)')
+                              'them, or give the run\'s params file with --params)')
     return replay_config(values), values, note
 
 
@@ -84,14 +90,14 @@ def _software_deadtime(rec, lockstep, period):
     return math.nan
 
 
-def run_data(bag):
-    """Return ``(RunData, recorded parameter values, notes)`` of the bag at ``bag``."""
+def run_data(bag, params_files=()):
+    """Return ``(RunData, the run's parameter values, notes)`` of the bag at ``bag``."""
     import numpy as np
     from hydro_force_control.bag.recording import Recording
     from hydro_force_control.sensing import absolute_to_gauge, force_from_pressures
     from hydro_force_control.study.identify import RunData
     rec = Recording(bag)
-    config, values, note = _config(rec)
+    config, values, note = _config(rec, params_files)
     notes = [note] if note else []
     options = dict(config.options)
     lockstep = bool(values.get('lockstep', False))
@@ -138,13 +144,13 @@ def run_data(bag):
     return data, values, notes
 
 
-def identify_bag(bag, out, plots=True):
+def identify_bag(bag, out, plots=True, params_files=()):
     """Run ``identify``: write ``controller.yaml`` and ``report.md`` into ``out``."""
     from hydro_force_control.bag.replay import replay_config
-    from hydro_force_control.bag.storage import check_output_dir, params_file_text
+    from hydro_force_control.bag.storage import check_output_dir
     from hydro_force_control.study import identify as ident_mod
     check_output_dir(out)
-    data, recorded, notes = run_data(bag)
+    data, recorded, notes = run_data(bag, params_files)
     result = ident_mod.identify(data)
     values = ident_mod.controller_values(result, recorded)
     replay_config(values)      # the file must load as the node loads it: refuse it here if not
@@ -155,7 +161,7 @@ def identify_bag(bag, out, plots=True):
         header = (f'# Identified from {Path(bag).name} by identify (hydro_force_control); '
                   'report.md says how.\n# ros2 run hydro_force_control controller --ros-args '
                   '--params-file controller.yaml\n')
-        (tmp / 'controller.yaml').write_text(header + params_file_text(values))
+        (tmp / 'controller.yaml').write_text(header + ident_mod.params_file_text(values))
         images = ident_mod.plot_identification(result, data, tmp) if plots else []
         (tmp / 'report.md').write_text(ident_mod.report_markdown(
             result, data, images, notes=notes))
@@ -178,7 +184,8 @@ def main(argv=None):
     except SystemExit as exc:
         return exc.code
     try:
-        result = identify_bag(args.bag, args.out, plots=not args.no_plots)
+        result = identify_bag(args.bag, args.out, plots=not args.no_plots,
+                              params_files=args.params)
     except (BagError, IdentificationError) as e:
         print(f'identify: error: {" ".join(str(e).split())}', file=sys.stderr)
         return 2

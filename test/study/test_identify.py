@@ -146,14 +146,20 @@ def test_controller_values_keep_the_machine_and_drop_the_run(paper_lab):
                 'sensor_timeout': 0.2, 'actuator.A_h': 8.04e-4, 'use_sim_time': True}
     values = I.controller_values(ident, recorded)
     assert values['algorithm'] == 'paper'
-    for dropped in ('lockstep', 'target_scenario', 'identify.travel', 'smith.window',
-                    'use_sim_time'):
+    for dropped in ('lockstep', 'target_scenario', 'use_sim_time'):
         assert dropped not in values
+    # The run's options are reset to "not set", so the file applies over a recording.
+    assert math.isnan(values['identify.travel']) and math.isnan(values['smith.window'])
     assert values['joint_name'] == 'boom' and values['sensor_timeout'] == 0.2
     assert values['actuator.flow_gain'] == ident.actuator.flow_gain
     assert values['estimated_deadtime'] == ident.deadtime.value
     config = replay_config(values)          # loads as the controller node loads it
     assert config.actuator == ident.actuator and config.controller == ident.controller
+    import yaml
+    text = I.params_file_text(values)
+    assert 'identify.travel: .nan' in text
+    assert yaml.safe_load(text)['controller']['ros__parameters']['proxy_viscosity'] == \
+        ident.controller.proxy_viscosity
 
 
 def test_the_report_lists_the_estimates_and_the_plots_exist(paper_lab, tmp_path):
