@@ -216,8 +216,9 @@ class IdentificationExcitation:
         The points are the static ones and the point where contact was detected (moving at
         the approach speed, so a little friction in it: good enough to plan the presses).
         """
-        pts = ([self._detected] if self._detected else []) + [(p, f) for p, f, _ in
-                                                                self.points]
+        pts = [(p, f) for p, f, _ in self.points]
+        if self._detected:
+            pts.append(self._detected)
         if len(pts) < 2:
             return math.nan
         ps = [p for p, _ in pts]

@@ -64,7 +64,7 @@ class ActuatorParams:
     C: float = param(0.6, 'Discharge coefficient of all five valves', '1')
     rho: float = param(880.0, 'Oil density', 'kg/m^3')
     # The extension: 1 and 1 are the paper's model (identify fits them from a recording).
-    flow_gain: float = param(1.0, "Flow-gain ratio g of the main valves at small openings "
+    flow_gain: float = param(1.0, 'Flow-gain ratio g of the main valves at small openings '
                              "(1: the paper's model)", '1', hi=1.0)
     flow_gain_knee: float = param(1.0, 'Command |u| from which the main valves pass their '
                                   'nominal flow (with flow_gain < 1)', '1', hi=1.0)

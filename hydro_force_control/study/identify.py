@@ -31,7 +31,7 @@ and how to record it. No ROS, no bags; matplotlib only for the plots (lazily).
 
 from dataclasses import dataclass, field, replace
 import math
-from typing import NamedTuple, Optional, Tuple
+from typing import NamedTuple, Tuple
 
 from hydro_force_control import analysis
 from hydro_force_control.controller import ControllerParams
@@ -87,7 +87,7 @@ class RunData:
 
     @property
     def period(self):
-        """Return the control period (s)."""
+        """Return the control period of the run (s)."""
         return self.controller.period
 
     @classmethod
@@ -717,8 +717,8 @@ def report_markdown(ident, data, images=(), notes=()):
     if math.isfinite(ident.software_deadtime):
         rows.append(('of T_d: software (relay)', f'{ident.software_deadtime:.4g}', '', 's',
                      'from the delayed command'))
-        rows.append(('of T_d: the machine', f'{ident.deadtime.value - ident.software_deadtime:.4g}',
-                     '', 's', 'T_d minus the relay'))
+        machine = ident.deadtime.value - ident.software_deadtime
+        rows.append(('of T_d: the machine', f'{machine:.4g}', '', 's', 'T_d minus the relay'))
     (s_e, s_r, g), (ss_e, ss_r, ss_g) = (fl.scale_extend, fl.scale_retract, fl.flow_gain), \
         fl.sigma
     rows.append(('valve openings, extending (x a_ph, a_tr)', f'{s_e:.4g}', f'{ss_e:.2g}', '',
@@ -738,8 +738,8 @@ def report_markdown(ident, data, images=(), notes=()):
     add('viscosity B (free space)', ident.viscosity)
     add('Coulomb friction F_c (free space)', ident.friction)
     lines = [f'# Identification of {data.source or "a recording"}', '',
-             'Estimates with their standard errors (1 sigma, from the fits\' residuals; the '
-             'deadtime\'s from the spread over the pulses). How each is measured: '
+             "Estimates with their standard errors (1 sigma, from the fits' residuals; the "
+             "deadtime's from the spread over the pulses). How each is measured: "
              '`hydro_force_control/study/identify.py` and docs/identify.md.', '',
              markdown_table(('quantity', 'estimate', '+-', 'unit', 'note'), rows), '']
     lines += ['## The tuned controller (`controller.yaml`)', '',
@@ -752,8 +752,8 @@ def report_markdown(ident, data, images=(), notes=()):
               f'{c.estimated_stiffness:.4g} N/m, `estimated_mass` M^ = '
               f'{c.estimated_mass:.4g} kg and the stabilizer on (eq. 36). The valve model '
               '(`actuator.*`) has the identified openings and flow gain: Theta_s then asks '
-              'for the opening that really gives the proxy\'s velocity.', '']
-    pts = [p for p in ident.pulses]
+              "for the opening that really gives the proxy's velocity.", '']
+    pts = list(ident.pulses)
     prow = []
     model = QuasiStaticModel(ident.actuator)
     sheet = QuasiStaticModel(ident.run_actuator)
@@ -772,15 +772,16 @@ def report_markdown(ident, data, images=(), notes=()):
     lines += ['## Free-space pulses and the flow fit', '',
               'Each pulse from rest: first motion and delay of the steady motion after the '
               'command, mean force and steady speed over the steady window, the identified '
-              'model\'s speed at that opening and force, and its error (the fit\'s residual).',
+              "model's speed at that opening and force, and its error (the fit's residual).",
               '', markdown_table(('u', 'first motion (ms)', 'delay (ms)', 'force (N)',
                                   'speed (mm/s)', 'model (mm/s)', 'error (%)', 'note'), prow),
               '']
     rms = math.sqrt(sum(r * r for r in fl.residuals) / len(fl.residuals))
     lines += [f'Flow fit: relative speed residual RMS {100 * rms:.1f} %, largest '
               f'{100 * max(abs(r) for r in fl.residuals):.1f} %.', '']
+    k, p0 = ident.stiffness.value, ident.contact_position.value
     crow = [(f'{1e3 * p.position:.4f}', f'{p.force:.1f}',
-             f'{p.force - ident.stiffness.value * (p.position - ident.contact_position.value):+.1f}',
+             f'{p.force - k * (p.position - p0):+.1f}',
              {1: 'press', -1: 'release', 0: ''}[p.direction]) for p in ident.points]
     lines += ['## Static contact points and the stiffness fit', '',
               markdown_table(('position (mm)', 'force (N)', 'residual (N)', 'after'), crow), '']

@@ -73,7 +73,7 @@ def _config(rec, params_files=()):
             "record one with algorithm 'identify' (config/scenarios/identify.yaml)")
     note = '' if values else ('the bag carries no controller parameters: the package '
                               "defaults are assumed (record with 'bag record', which stores "
-                              'them, or give the run\'s params file with --params)')
+                              "them, or give the run's params file with --params)")
     return replay_config(values), values, note
 
 

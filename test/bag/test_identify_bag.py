@@ -16,7 +16,7 @@ from hydro_force_control.ros.parameters import controller_specs, dataclass_specs
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.study import identify as I
+from hydro_force_control.study import identify as sid
 from hydro_force_control.tools import identify as tool
 import numpy as np
 import pytest
@@ -27,7 +27,7 @@ PERIOD_NS = 10_000_000
 
 
 def run_parameters(scenario, lockstep=True):
-    """The controller node's parameters for ``scenario`` (as ``bag record`` stores them)."""
+    """Return the controller node's parameters for ``scenario`` (``bag record`` stores them)."""
     values = {s.name: s.default for s in controller_specs()}
     values.update({s.name: s.default for s in dataclass_specs(scenario.controller)
                    + dataclass_specs(scenario.actuator, 'actuator.')})
@@ -79,11 +79,11 @@ def write_bag(path, scenario, trace, state=True, sensors=True, params=True):
                 'sensor_msgs/msg/JointState', header=header(ns), name=['cylinder'],
                 position=np.array([trace.position[k]]), velocity=np.array([], dtype=float),
                 effort=np.array([], dtype=float)))
-        w.write('/valve_command', ns + 300_000, ser('std_msgs/msg/Float64',
-                                                     data=float(trace.u_cmd[k])))
+        command = float(trace.u_cmd[k])
         delayed = float(trace.u_cmd[k - d]) if k >= d else 0.0
-        w.write('/valve_command_delayed', ns + 400_000, ser('std_msgs/msg/Float64',
-                                                             data=delayed))
+        w.write('/valve_command', ns + 300_000, ser('std_msgs/msg/Float64', data=command))
+        w.write('/valve_command_delayed', ns + 400_000,
+                ser('std_msgs/msg/Float64', data=delayed))
         if state:
             row = dict.fromkeys(STATE_FIELDS, 0.0)
             row.update(t=trace.t[k], f_d=trace.f_d[k], f=trace.f[k], u=trace.u_cmd[k],
@@ -121,7 +121,7 @@ def test_identify_writes_a_loadable_controller_file_and_a_report(bag, run, tmp_p
     assert 'controller.yaml' in capsys.readouterr().out
     values = storage.load_params_files([out / 'controller.yaml'])
     config = replay.replay_config(values)   # as the node and bag replay load it
-    expected = I.identify(I.RunData.from_trace(trace, scenario))
+    expected = sid.identify(sid.RunData.from_trace(trace, scenario))
     assert config.controller == expected.controller and config.actuator == expected.actuator
     assert values['algorithm'] == 'paper' and 'lockstep' not in values
     assert all(math.isnan(v) for k, v in values.items() if k.startswith('identify.'))
@@ -140,16 +140,16 @@ def test_the_sensor_topics_alone_give_the_same_identification(run, tmp_path, cap
     scenario, trace = run
     path = write_bag(tmp_path / 'sensors', scenario, trace, state=False)
     data, _, _ = tool.run_data(path)
-    ident = I.identify(data)
-    reference = I.identify(I.RunData.from_trace(trace, scenario))
+    ident = sid.identify(data)
+    reference = sid.identify(sid.RunData.from_trace(trace, scenario))
     # The command of cycle k is seen with the sensors of cycle k: the same numbers.
     assert ident.deadtime.value == pytest.approx(reference.deadtime.value, abs=0.011)
     assert ident.stiffness.value == pytest.approx(reference.stiffness.value, rel=0.01)
     assert ident.actuator.flow_gain == pytest.approx(reference.actuator.flow_gain, rel=0.05)
 
 
-def test_a_bag_without_parameters_is_identified_with_the_given_params_file(run, tmp_path,
-                                                                          capsys):
+def test_a_bag_without_parameters_is_identified_with_the_given_params_file(
+        run, tmp_path, capsys):
     scenario, trace = run
     path = write_bag(tmp_path / 'bare', scenario, trace, params=False)
     params = tmp_path / 'run.yaml'
@@ -162,8 +162,8 @@ def test_a_bag_without_parameters_is_identified_with_the_given_params_file(run, 
     assert 'carries no controller parameters' not in report and '.png' not in report
 
 
-def test_bags_that_cannot_be_identified_get_one_line_saying_what_to_record(run, tmp_path,
-                                                                          capsys):
+def test_bags_that_cannot_be_identified_get_one_line_saying_what_to_record(
+        run, tmp_path, capsys):
     scenario, trace = run
     err = one_line_error(capsys, [str(tmp_path / 'nope'), '--out', str(tmp_path / 'o')])
     assert 'does not exist' in err
@@ -176,8 +176,8 @@ def test_bags_that_cannot_be_identified_get_one_line_saying_what_to_record(run, 
     assert "algorithm 'paper', not an identification run" in err
     short = replace(scenario, duration=10.0)
     cut = write_bag(tmp_path / 'cut', short, simulate(short))
-    assert 'never reaches contact' in one_line_error(capsys, [str(cut), '--out',
-                                                             str(tmp_path / 'o')])
+    err = one_line_error(capsys, [str(cut), '--out', str(tmp_path / 'o')])
+    assert 'never reaches contact' in err
     full = tmp_path / 'full'
     full.mkdir()
     (full / 'x').write_text('x')

@@ -25,7 +25,7 @@ def scenario(**changes):
 
 @pytest.fixture(scope='module')
 def run():
-    """The shipped identification run on its plant (paper_lab, rubber, 0.3 s), offline."""
+    """Simulate the shipped identification run on its plant (paper_lab, rubber, 0.3 s)."""
     s = scenario()
     return s, simulate(s)
 

@@ -17,7 +17,7 @@ import sys
 from hydro_force_control.bag import replay, storage
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.study import identify as I
+from hydro_force_control.study import identify as sid
 from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.target import TargetProfile
 from hydro_force_control.tools import bringup
@@ -49,17 +49,17 @@ def test_identify_recipe_end_to_end_in_lockstep(tmp_path):
     assert 'controller.yaml' in printed and (out / 'report.md').is_file()
     values = storage.load_params_files([out / 'controller.yaml'])
     config = replay.replay_config(values)
-    offline = I.identify(I.RunData.from_trace(simulate(scenario), scenario))
+    offline = sid.identify(sid.RunData.from_trace(simulate(scenario), scenario))
     c = config.controller
     assert c.estimated_deadtime == pytest.approx(offline.deadtime.value, rel=1e-6)
     assert c.estimated_stiffness == pytest.approx(offline.stiffness.value, rel=1e-6)
     assert config.actuator.flow_gain == pytest.approx(offline.actuator.flow_gain, rel=1e-6)
     # ... and the truth within the goals.
     amplitudes = sorted({abs(p.u) for p in offline.pulses if p.used and p.kind == 'pulse'})
-    td = I.true_deadtime(scenario.plant, scenario.deadtime, amplitudes)
-    assert c.estimated_deadtime == pytest.approx(td, rel=I.GOALS['deadtime_error'])
+    td = sid.true_deadtime(scenario.plant, scenario.deadtime, amplitudes)
+    assert c.estimated_deadtime == pytest.approx(td, rel=sid.GOALS['deadtime_error'])
     assert c.estimated_stiffness == pytest.approx(scenario.plant.environment_stiffness,
-                                                  rel=I.GOALS['stiffness_error'])
+                                                  rel=sid.GOALS['stiffness_error'])
     assert 'of T_d: software (relay) | 0.3 |' in (out / 'report.md').read_text()
     # 3. bag replay takes the file as it is, over the recorded parameters.
     metrics = json.loads(tool('hydro_force_control.tools.bag', 'replay', str(bag), '--params',
