@@ -1151,7 +1151,8 @@ def goal_table(results):
         f'losses {sum(r["contact_losses"] for r in results)} (true values: '
         f'{sum(r["contact_losses_true"] for r in results)}); identification run '
         f'{min(r["run_duration"] for r in results):.1f}-'
-        f'{max(r["run_duration"] for r in results):.1f} s, relief reached in '
+        f'{max(r["run_duration"] for r in results):.1f} s, largest contact force '
+        f'{max(r["run_max_contact_force"] for r in results):.0f} N, relief reached in '
         f'{sum(r["run_relief"] for r in results)}.')
     return table, summary
 
