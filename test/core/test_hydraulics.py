@@ -253,3 +253,90 @@ def test_non_finite_inputs_are_rejected():
         TABLE1.gamma(0.1, 1.5)
     with pytest.raises(ValueError, match='f'):
         TABLE1.lam(0.1, float('inf'))
+
+
+# ---------------------------------------------------------------- flow-gain shape (extension)
+# A valve passing 0.3 of its nominal flow at tiny openings, nominal from |u| = 0.5 on, with the
+# three regimes' circuits: every property above must hold with the shape too.
+SHAPED = {name: QuasiStaticModel(dataclasses.replace(m.params, flow_gain=0.3,
+                                                     flow_gain_knee=0.5))
+          for name, m in REGIMES.items()}
+
+
+def test_the_default_shape_is_the_papers_model_bit_for_bit():
+    shaped_off = QuasiStaticModel(ActuatorParams(flow_gain=1.0, flow_gain_knee=0.2))
+    for v in V_GRID:
+        for f in f_grid(TABLE1)[::5]:
+            assert shaped_off.theta_s(v, f) == TABLE1.theta_s(v, f)
+    for u in np.linspace(-1.0, 1.0, 21):
+        assert shaped_off.opening(u) == u == shaped_off.command(u)
+        assert shaped_off.lam(u, 300.0) == TABLE1.lam(u, 300.0)
+
+
+def test_opening_is_the_documented_law_and_command_its_inverse():
+    m = SHAPED['table1']
+    for u in np.concatenate([-np.geomspace(1.0, 1e-6, 30), [0.0], np.geomspace(1e-6, 1.0, 30)]):
+        a = abs(u)
+        expected = a * (0.3 + 0.7 * min(1.0, a / 0.5))       # independent of the code
+        assert m.opening(u) == pytest.approx(math.copysign(expected, u), rel=1e-12, abs=0)
+        assert m.command(m.opening(u)) == pytest.approx(u, rel=1e-12, abs=1e-18)
+    assert m.opening(1.0) == 1.0 and m.opening(-1.0) == -1.0 and m.opening(0.0) == 0.0
+    us = np.linspace(-1.0, 1.0, 2001)
+    assert np.all(np.diff([m.opening(u) for u in us]) > 0.0)   # strictly increasing
+
+
+@pytest.mark.parametrize('regime', SHAPED)
+def test_shaped_theta_s_is_an_exact_inverse_of_shaped_lambda(regime):
+    model = SHAPED[regime]
+    lo_lim, hi_lim = model.force_limits()
+    checked = 0
+    for v in V_GRID[V_GRID != 0.0]:
+        g_lo, g_hi = model.gamma_range(v)
+        for f in np.linspace(lo_lim + 1.0, hi_lim - 1.0, 41):
+            if not g_lo < f < g_hi:
+                continue
+            u = model.theta_s(v, f)
+            if abs(u) >= 1.0:
+                continue
+            v_lo, v_hi = model.lam(u, f)
+            assert v_lo == pytest.approx(v, rel=1e-8, abs=1e-12)
+            assert v_hi == pytest.approx(v, rel=1e-8, abs=1e-12)
+            checked += 1
+    assert checked > 1000
+
+
+@pytest.mark.parametrize('regime', SHAPED)
+def test_shaped_theta_s_satisfies_eq6_and_stays_monotone(regime):
+    model = SHAPED[regime]
+    for v in V_GRID:
+        g_lo, g_hi = model.gamma_range(v)
+        for f in f_grid(model)[::3]:
+            u = model.theta_s(v, f)
+            assert -1.0 <= u <= 1.0
+            f_proj = min(max(f, g_lo), g_hi)
+            lo, hi = model.gamma(v, u)
+            tol = 1e-7 * (abs(f_proj) + 1.0)
+            assert lo - tol <= f_proj <= hi + tol, (v, f, u)
+    fs = np.linspace(*model.force_limits(), 101)[1:-1]
+    for v in V_GRID[::4]:
+        us = [model.theta_s(v, f) for f in fs]
+        assert np.all(np.diff(us) >= -1e-12), v
+
+
+def test_the_shape_asks_for_more_opening_where_the_valve_passes_less():
+    # At a tiny velocity the shaped valve needs 1/g of the paper's opening (w = g u there).
+    paper, shaped = TABLE1, QuasiStaticModel(ActuatorParams(flow_gain=0.25))
+    for v in (1e-4, -1e-4):
+        u_paper = paper.theta_s(v, 300.0)
+        u_shaped = shaped.theta_s(v, 300.0)
+        assert u_shaped == pytest.approx(u_paper / 0.25, rel=2e-3)
+    # ... and the same speed where it is nominal (knee 1: only at the full opening).
+    assert shaped.lam(1.0, 300.0) == paper.lam(1.0, 300.0)
+
+
+@pytest.mark.parametrize('field, value', [('flow_gain', 0.0), ('flow_gain', 1.5),
+                                          ('flow_gain_knee', 0.0), ('flow_gain_knee', 2.0),
+                                          ('flow_gain', math.nan)])
+def test_invalid_flow_gain_shapes_name_the_field(field, value):
+    with pytest.raises(ValueError, match=f'^{field} must'):
+        ActuatorParams(**{field: value})
