@@ -20,7 +20,7 @@ from typing import NamedTuple
 from hydro_force_control.algorithms import ALGORITHMS
 from hydro_force_control.control_loop import ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
-from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.hydraulics import ActuatorParams, MODEL_ONLY_FIELDS
 from hydro_force_control.spec import check_field_ranges, param
 from hydro_force_control.text import markdown_table
 
@@ -324,7 +324,13 @@ def plant_selector_specs(preset='paper_lab', environment='rubber'):
 def plant_physical_specs(preset='paper_lab', environment='rubber'):
     """Return the rows of the PlantParams fields with the preset's values as defaults."""
     from hydro_force_control.sim.plant import PlantParams
-    return dataclass_specs(PlantParams.preset(preset, environment=environment))
+    return [s for s in dataclass_specs(PlantParams.preset(preset, environment=environment))
+            if s.name not in PLANT_EXCLUDED]
+
+
+#: Rows of the plant's ``actuator`` it does not have: the valve model's flow-gain shape (the
+#: plant's valve has ``flow_gain`` and ``flow_gain_knee`` of its own).
+PLANT_EXCLUDED = tuple('actuator.' + name for name in MODEL_ONLY_FIELDS)
 
 
 def plant_specs(preset='paper_lab', environment='rubber'):
