@@ -39,7 +39,9 @@ def _finish_dir(tmp, out):
 def _tmp_beside(out):
     out = Path(out).absolute()
     out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f'.{out.name}.partial.', dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.partial.', dir=out.parent))
+    storage.honour_umask(tmp, directory=True)     # mkdtemp makes it 0700
+    return tmp
 
 
 def _state_message(values, field_names):
@@ -130,6 +132,7 @@ def _write_file_atomic(out, write):
     os.close(fd)
     try:
         write(tmp)
+        storage.honour_umask(tmp)     # mkstemp makes it 0600
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

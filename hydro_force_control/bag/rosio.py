@@ -22,6 +22,11 @@ PLAYER_NAME = 'bag_player'
 RECORD_DEPTH = 1000
 FLUSH_PERIOD = 1.0      # s of wall time between mcap chunk flushes (loss bound when killed)
 DISCOVERY_PERIOD = 0.1  # s between topic discovery passes
+PROGRESS_PERIOD = 5.0   # s of wall time between progress lines of record and play
+
+
+def _stderr(line):
+    print(line, file=sys.stderr, flush=True)
 
 
 # --------------------------------------------------------------------------- rclpy glue
@@ -81,13 +86,14 @@ class BagRecorder:
     """
 
     def __init__(self, context, writer, topics=None, all_topics=False, use_sim_time=False,
-                 params_node='/controller', name=RECORDER_NAME):
+                 params_node='/controller', name=RECORDER_NAME, log=None):
         from rclpy.clock import Clock, ClockType
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         self.node = Node(name, context=context, parameter_overrides=[
             Parameter('use_sim_time', value=bool(use_sim_time))])
         self.writer = writer
+        self.log = log or _stderr
         self.topics = None if all_topics else list(topics or interfaces.PACKAGE_TOPICS)
         self.counts = {}
         self.subscriptions = {}
@@ -118,8 +124,7 @@ class BagRecorder:
             if not storage.known_type(msgtype):
                 if self.topics is not None:
                     raise BagError(f'topic {topic} has unknown message type {msgtype}')
-                print(f'bag record: skipping {topic}: unknown message type {msgtype}',
-                      file=sys.stderr)
+                self.log(f'bag record: skipping {topic}: unknown message type {msgtype}')
                 self.skipped.add(topic)
                 continue
             cls = _message_class(msgtype)
@@ -129,10 +134,19 @@ class BagRecorder:
             self.writer.add_topic(topic, msgtype, [_qos_from_profile(q) for q in offered],
                                   rihs01)
             self.counts[topic] = 0
+            profile = _subscription_qos(offered)
             self.subscriptions[topic] = self.node.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_message(t, data),
-                _subscription_qos(offered), raw=True)
+                cls, topic, lambda data, t=topic: self._on_message(t, data), profile, raw=True)
+            self.log(f'bag record: subscribed to {topic} ({msgtype}, '
+                     f'{profile.reliability.name.lower().replace("_", " ")}, '
+                     f'{len(infos)} publisher{"s" if len(infos) != 1 else ""})')
         self._fetch_parameters()
+
+    def missing(self):
+        """Return the wanted topics not subscribed (no publisher seen), in order."""
+        if self.topics is None:
+            return []
+        return [t for t in self.topics if t not in self.subscriptions and t not in self.skipped]
 
     def _on_message(self, topic, data):
         self.writer.write(topic, self._clock.now().nanoseconds, data)
@@ -180,11 +194,19 @@ class BagRecorder:
 
 
 def record(output, topics=None, all_topics=False, duration=None, use_sim_time=False,
-           params_node='/controller', args=None):
-    """Record until SIGINT/SIGTERM or ``duration`` (s, wall); return ``{topic: count}``."""
+           params_node='/controller', args=None, log=None, progress_period=PROGRESS_PERIOD):
+    """
+    Record until SIGINT/SIGTERM or ``duration`` (s, wall); return ``{topic: count}``.
+
+    ``log`` (a callable taking one line, default: stderr) is told what is recorded where, each
+    topic as it is subscribed, the progress every ``progress_period`` s of wall time, and, at
+    the end, the wanted topics that never had a publisher, with a warning when the bag is
+    empty.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    log = log or _stderr
     storage.check_output_dir(output)
     context = Context()
     rclpy.init(context=context, args=args)
@@ -193,12 +215,24 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
     try:
         writer = storage.BagWriter(output)
         executor = SingleThreadedExecutor(context=context)
-        recorder = BagRecorder(context, writer, topics, all_topics, use_sim_time, params_node)
+        wanted = ('every visible topic' if all_topics else
+                  ', '.join(topics or interfaces.PACKAGE_TOPICS))
+        log(f'bag record: recording into {output}: {wanted}'
+            + (' (stamped with /clock)' if use_sim_time else '')
+            + (f' for {duration:g} s' if duration is not None else ' until SIGINT/SIGTERM'))
+        recorder = BagRecorder(context, writer, topics, all_topics, use_sim_time, params_node,
+                               log=log)
         executor.add_node(recorder.node)
-        end = math.inf if duration is None else time.monotonic() + duration
+        start = time.monotonic()
+        end = math.inf if duration is None else start + duration
+        next_progress = start + progress_period
         try:
             while time.monotonic() < end and context.ok():
                 executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+                now = time.monotonic()
+                if now >= next_progress:
+                    next_progress = now + progress_period
+                    log(_record_progress(recorder.counts, now - start))
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         return dict(recorder.counts)
@@ -207,8 +241,30 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
         if writer is not None:
             writer.close()
         if recorder is not None:
+            _report_end(recorder, output, log)
             recorder.destroy()
         rclpy.try_shutdown(context=context)
+
+
+def _record_progress(counts, elapsed):
+    total = sum(counts.values())
+    return (f'bag record: {elapsed:.0f} s, {total} messages on {len(counts)} topics '
+            f'({total / elapsed:.0f} msg/s)' if elapsed > 0 else 'bag record: starting')
+
+
+def _report_end(recorder, output, log):
+    total = sum(recorder.counts.values())
+    missing = recorder.missing()
+    if not total:
+        log(f'bag record: warning: {output} is an empty bag: no message was received'
+            + ('' if recorder.subscriptions else ' (no publisher of the topics was seen: is '
+               'the graph running, on this ROS_DOMAIN_ID?)'))
+    elif missing:
+        log(f'bag record: no publisher seen on {", ".join(missing)}')
+    silent = [t for t, n in recorder.counts.items() if n == 0]
+    if total and silent:
+        log(f'bag record: subscribed but no message received on {", ".join(silent)}')
+    log(f'bag record: wrote {total} messages into {output}')
 
 
 # --------------------------------------------------------------------------- play
@@ -223,14 +279,17 @@ def _parse_remaps(remaps):
 
 
 def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, delay=0.0,
-         args=None, wait_for_subscribers=0.0):
+         args=None, wait_for_subscribers=0.0, log=None, progress_period=PROGRESS_PERIOD):
     """
     Publish a bag's messages with their recorded timing scaled by ``rate``; return counts.
 
     ``clock_hz`` also publishes ``/clock`` at that rate (wall) with the bag time (a recorded
-    ``/clock`` is then not replayed). Messages are loaded into memory first.
+    ``/clock`` is then not replayed). The messages are streamed from the file as they become
+    due (one mcap chunk in memory at a time), so memory does not grow with the bag.
     ``wait_for_subscribers`` (s): first wait up to this long until every publisher (and
     ``/clock``) has a matched subscriber (Fast DDS may take seconds to discover a participant).
+    ``log`` (a callable taking one line, default: stderr) gets a line when playing starts and
+    one every ``progress_period`` s of wall time.
     """
     import rclpy
     from rclpy.context import Context
@@ -241,7 +300,9 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         raise CommandError(f'--rate must be > 0, got {rate!r}')
     if clock_hz is not None and not (clock_hz > 0 and math.isfinite(clock_hz)):
         raise CommandError(f'--clock must be > 0 Hz, got {clock_hz!r}')
+    log = log or _stderr
     remap = _parse_remaps(remaps)
+    info = storage.bag_info(path)
     recorded = storage.topic_qos(path)
     if topics:
         missing = [t for t in topics if t not in recorded]
@@ -251,8 +312,7 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
     if clock_hz is not None:
         selected.pop('/clock', None)
     classes = {t: _message_class(m) for t, (m, _) in selected.items()}
-    messages = [(t, topic, data) for topic, _, t, data, _ in
-                storage.raw_messages(path, set(selected))]
+    total = sum(info['topics'][t][1] for t in selected)
     context = Context()
     rclpy.init(context=context, args=args)
     node = Node(PLAYER_NAME, context=context)
@@ -273,12 +333,19 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         end = time.monotonic() + delay
         while time.monotonic() < end and context.ok():
             time.sleep(min(0.01, max(0.0, end - time.monotonic())))
-        if not messages:
+        if not total:
+            log(f'bag play: {path}: no messages on the selected topics')
             return counts
-        t0 = messages[0][0]
+        duration = max(0, info['end_ns'] - info['start_ns']) * 1e-9
+        clock = f', /clock at {clock_hz:g} Hz' if clock_hz else ''
+        log(f'bag play: {path}: {total} messages on {len(selected)} topics, {duration:.1f} s '
+            f'of bag time at rate {rate:g}{clock}')
+        progress = _PlayProgress(log, total, progress_period)
         while True:
-            _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context)
-            if not loop:
+            messages = ((t, topic, data) for topic, _, t, data, _ in
+                        storage.raw_messages(path, set(selected)))
+            _play_once(messages, pubs, clock_pub, rate, clock_hz, counts, context, progress)
+            if not loop or not context.ok():
                 break
         return counts
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -288,19 +355,42 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         rclpy.try_shutdown(context=context)
 
 
-def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
+class _PlayProgress:
+    """One line every ``period`` s of wall time: messages played and the bag time reached."""
+
+    def __init__(self, log, total, period):
+        self.log = log
+        self.total = total
+        self.period = period
+        self.played = 0
+        self._next = time.monotonic() + period
+
+    def tick(self, bag_seconds):
+        """Count one published message at ``bag_seconds`` from the start; log when due."""
+        self.played += 1
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + self.period
+            self.log(f'bag play: {self.played} messages published, {bag_seconds:.1f} s into '
+                     f'the bag ({100.0 * min(self.played, self.total) / self.total:.0f} %)')
+
+
+def _play_once(messages, pubs, clock_pub, rate, clock_hz, counts, context, progress):
     from rosgraph_msgs.msg import Clock
+    pending = next(messages, None)
+    if pending is None:
+        return
+    t0 = pending[0]
+    last_ns = t0
     wall0 = time.monotonic()
     clock_step_wall = 1.0 / clock_hz if clock_hz else math.inf
     clock_step_ns = clock_step_wall * rate * 1e9
     n_clock = 0
-    i = 0
     clock_msg = Clock()
-    end_ns = messages[-1][0]
     while context.ok():
-        msg_due = wall0 + (messages[i][0] - t0) / rate * 1e-9 if i < len(messages) else math.inf
+        msg_due = wall0 + (pending[0] - t0) / rate * 1e-9 if pending is not None else math.inf
         clock_due = wall0 + n_clock * clock_step_wall if clock_pub is not None else math.inf
-        if i >= len(messages) and (clock_pub is None or t0 + n_clock * clock_step_ns > end_ns):
+        if pending is None and (clock_pub is None or t0 + n_clock * clock_step_ns > last_ns):
             return
         due = min(msg_due, clock_due)
         wait = due - time.monotonic()
@@ -310,10 +400,12 @@ def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
         if msg_due <= clock_due and (n_clock > 0 or clock_pub is None):
             # Messages first (after the first /clock, so that nothing is received at time 0):
             # at equal times the node sees the data before the clock tick.
-            t, topic, data = messages[i]
+            t, topic, data = pending
             pubs[topic].publish(data)
             counts[topic] += 1
-            i += 1
+            progress.tick((t - t0) * 1e-9)
+            last_ns = t
+            pending = next(messages, None)
         else:
             ns = int(t0 + round(n_clock * clock_step_ns))
             clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)

@@ -114,6 +114,24 @@ def make_qos(history=1, depth=10, reliability=1, durability=2, deadline_ns=INFIN
                bool(avoid_ros_namespace_conventions))
 
 
+def current_umask():
+    """Return the process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def honour_umask(path, directory=False):
+    """
+    Give ``path`` the mode a plain ``open``/``mkdir`` would: 0666 or 0777 less the umask.
+
+    ``tempfile`` creates 0600 files and 0700 directories (private on purpose), and rosbags
+    creates the bag directory 0755 whatever the umask; an output renamed into place from
+    them would keep that mode.
+    """
+    os.chmod(path, (0o777 if directory else 0o666) & ~current_umask())
+
+
 def check_output_dir(path):
     """Raise :class:`BagError` unless ``path`` does not exist or is an empty directory."""
     path = Path(path)
@@ -144,6 +162,7 @@ class BagWriter:
         for key, value in (custom_data or {}).items():
             self.writer.set_custom_data(key, value)
         self.writer.open()
+        honour_umask(path, directory=True)
         self.connections = {}
         self.closed = False
 

@@ -16,7 +16,13 @@ Examples::
 
 ``--record DIR`` runs ``bag record`` (the package's topics, with the controller's parameters)
 as one more process, waits until it has subscribed before the run starts, and stops it after
-the nodes, so the bag holds the whole run.
+the nodes, so the bag holds the whole run; a lockstep recording is stamped in simulated time
+(the recorder follows the plant's ``/clock``), so a 10 s run is a 10 s bag.
+
+``--single-process`` runs the three nodes in the bringup process instead, on one executor
+with bringup's own recorder node: the same node classes with the same parameters, but a
+lockstep step then needs no process switch (the fast way to run lockstep; real time works too,
+on the SingleThreadedExecutor).
 """
 
 import argparse
@@ -103,13 +109,57 @@ def start_nodes(arguments, extra_files=None, log_dir=None):
     return procs
 
 
-def start_recorder(directory, log_dir=None):
-    """Start ``bag record -o directory`` (the package's topics) as a child process."""
+# The node class of each nodegraph.NODES module (for --single-process).
+NODE_CLASSES = {'controller': 'ControllerNode', 'deadtime_relay': 'DeadtimeRelayNode',
+                'plant': 'PlantNode'}
+
+
+def create_nodes(context, arguments, extra_files=None):
+    """
+    Create the three nodes in this process on ``context``; return ``{name: node}``.
+
+    Each node gets the command line its process would get (params files and overrides of
+    ``nodegraph.ros_arguments``) as its own ``cli_args``, checked first as the node process
+    checks it (``paramcheck.check_arguments``). An invalid one raises :class:`BringupError`
+    naming the node; nodes already created are destroyed.
+    """
+    from importlib import import_module
+    from hydro_force_control.ros.nodes.common import ConfigError
+    from hydro_force_control.ros.paramcheck import check_arguments, ParamsError
+    from hydro_force_control.ros.parameters import NODE_SPECS
+    from rclpy.exceptions import ParameterException
+    nodes = {}
+    try:
+        for entry in NODES:
+            extra = [extra_files[entry.name]] if extra_files and entry.name in extra_files \
+                else []
+            cli = ros_arguments(entry, arguments, extra)
+            try:
+                check_arguments([entry.executable] + cli, entry.name, NODE_SPECS[entry.name]())
+                cls = getattr(import_module(entry.module), NODE_CLASSES[entry.name])
+                nodes[entry.name] = cls(context=context, cli_args=cli)
+            except (ParamsError, ConfigError, ParameterException) as e:
+                raise BringupError(f'{entry.name}: {" ".join(str(e).split())}') from None
+    except BaseException:
+        for node in nodes.values():
+            node.destroy_node()
+        raise
+    return nodes
+
+
+def start_recorder(directory, log_dir=None, use_sim_time=False):
+    """
+    Start ``bag record -o directory`` (the package's topics) as a child process.
+
+    ``use_sim_time``: stamp the messages with the ``/clock`` time (lockstep: simulated time).
+    """
     from hydro_force_control.bag.storage import check_output_dir
     check_output_dir(directory)
     out = open(Path(log_dir) / 'bag_record.log', 'w') if log_dir is not None else None
-    proc = subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', 'record',
-                             '-o', str(directory)], env=os.environ.copy(),
+    cmd = [sys.executable, '-m', 'hydro_force_control.tools.bag', 'record', '-o', str(directory)]
+    if use_sim_time:
+        cmd.append('--use-sim-time')
+    proc = subprocess.Popen(cmd, env=os.environ.copy(),
                             stdout=out if out else subprocess.DEVNULL,
                             stderr=subprocess.STDOUT if out else None, start_new_session=True)
     if out is not None:
@@ -372,14 +422,15 @@ class _TraceWriter:
 
 
 def run(arguments, scenario=None, duration=None, target=None, lockstep=False, log_dir=None,
-        startup_timeout=20.0, progress=None, record=None):
+        startup_timeout=20.0, progress=None, record=None, single_process=False):
     """
     Run the graph and return ``(trace or None, metrics dict or None, exit codes)``.
 
     ``arguments``: launch arguments (name -> string). ``duration`` (s of sim/node time)
     defaults to the scenario's. ``target`` (N) is published once per 0.1 s when no scenario
     profile is given. ``record``: a bag directory to record the run into (exit code under
-    ``bag_record``).
+    ``bag_record``). ``single_process``: the nodes run in this process (:func:`create_nodes`)
+    on one executor with the recorder; their exit codes are 0 when they ran to the end.
 
     The controller state and the plant truth go to files in a temporary directory as they
     arrive (:class:`Recorder`), and the trace is built from them in chunks and memory-mapped
@@ -399,7 +450,7 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
     tmp = tempfile.TemporaryDirectory(prefix='hfc_bringup_')
     try:
         return _run_in(tmp.name, arguments, scenario, duration, target, lockstep, log_dir,
-                       startup_timeout, progress, record)
+                       startup_timeout, progress, record, single_process)
     finally:
         # The returned trace is memory-mapped from this directory: an unlinked file stays
         # readable while it is mapped.
@@ -407,10 +458,11 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
 
 
 def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
-            startup_timeout, progress, record):
+            startup_timeout, progress, record, single_process):
     import rclpy
+    from hydro_force_control.ros.nodes.common import (add_to_executor, executor_kind,
+                                                      make_executor)
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     extra = None
     if scenario is not None:
         arguments['deadtime'] = repr(float(scenario.deadtime))
@@ -419,20 +471,29 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
         extra = scenario_params_files(scenario, directory, lockstep)
     context = Context()
     rclpy.init(context=context, args=[])
-    executor = SingleThreadedExecutor(context=context)
+    # The lockstep graph's executor (common.executor_kind), also for this process's recorder.
+    kind = executor_kind(lockstep)
+    executor = make_executor(kind, context)
     recorder = Recorder(context, directory)
-    executor.add_node(recorder.node)
+    add_to_executor(executor, kind, recorder.node)
     bag = None
-    if record is not None:
-        try:
-            bag = start_recorder(record, log_dir)
-        except Exception:
-            executor.remove_node(recorder.node)
-            recorder.node.destroy_node()
-            recorder.close()
-            rclpy.try_shutdown(context=context)
-            raise
-    procs = start_nodes(arguments, extra, log_dir)
+    nodes = {}
+    try:
+        if record is not None:
+            bag = start_recorder(record, log_dir, use_sim_time=lockstep)
+        if single_process:
+            nodes = create_nodes(context, arguments, extra)
+            for node in nodes.values():
+                add_to_executor(executor, kind, node)
+    except BaseException:
+        if bag is not None:
+            stop_nodes({'bag_record': bag})
+        executor.remove_node(recorder.node)
+        recorder.node.destroy_node()
+        recorder.close()
+        rclpy.try_shutdown(context=context)
+        raise
+    procs = {} if single_process else start_nodes(arguments, extra, log_dir)
     period = scenario.controller.period if scenario is not None else 0.01
     try:
         deadline = time.monotonic() + startup_timeout
@@ -487,6 +548,10 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             executor.spin_once(timeout_sec=0.01)
     finally:
         codes = stop_nodes(procs)
+        for name, node in nodes.items():
+            executor.remove_node(node)
+            node.destroy_node()
+            codes[name] = 0     # ran to the end (a failure raised out of the loop)
         if bag is not None:
             codes.update(stop_nodes({'bag_record': bag}))
         executor.remove_node(recorder.node)
@@ -525,6 +590,8 @@ def _parser():
     p.add_argument('--trace-out', help='write the recorded trace as CSV')
     p.add_argument('--log-dir', help='write the output of each node to <dir>/<node>.log')
     p.add_argument('--record', metavar='DIR', help='record the run into a bag (new directory)')
+    p.add_argument('--single-process', action='store_true',
+                   help='run the three nodes in this process on one executor (fast lockstep)')
     for name, (default, text) in LAUNCH_ARGUMENTS.items():
         if name == 'lockstep':
             continue
@@ -550,7 +617,8 @@ def main(argv=None):
             args.duration = math.inf
         arguments = {k: getattr(args, k) for k in LAUNCH_ARGUMENTS if k != 'lockstep'}
         trace, metrics, codes = run(arguments, scenario, args.duration, args.target,
-                                    args.lockstep, args.log_dir, record=args.record)
+                                    args.lockstep, args.log_dir, record=args.record,
+                                    single_process=args.single_process)
     except KeyboardInterrupt:
         return 0
     except (BringupError, ValueError, OSError, BagError) as e:

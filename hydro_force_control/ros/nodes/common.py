@@ -9,6 +9,7 @@ accepted changes to the node to apply at its next cycle boundary.
 
 import difflib
 import math
+import os
 import sys
 import threading
 
@@ -29,6 +30,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
 _PARAM_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
                 bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
@@ -330,13 +332,137 @@ def finite(*values):
 # Longest wait of the spin loop between two looks at the stop flag (s, steady clock): the
 # latency of a stop when the node has no other work.
 STOP_POLL_PERIOD = 0.05
+#: Environment variable that picks the executor of a node process: ``events``
+#: (``rclpy.experimental.EventsExecutor``), ``single_threaded`` or ``auto`` (the default, see
+#: :func:`executor_kind`). For benchmarks and as a fallback; the nodes behave the same on both.
+EXECUTOR_ENV = 'HFC_EXECUTOR'
+EXECUTOR_KINDS = ('auto', 'events', 'single_threaded')
+
+
+def executor_kind(lockstep):
+    """
+    Return the executor a node runs on: ``'events'`` or ``'single_threaded'``.
+
+    ``auto`` (the default of :data:`EXECUTOR_ENV`): the EventsExecutor in lockstep, the
+    SingleThreadedExecutor otherwise. The EventsExecutor costs about a quarter of the CPU per
+    received message (it dispatches from C++ instead of rebuilding a wait set in Python each
+    wake-up), which is what a lockstep run is bound by; but rclpy 7.1.6's implementation
+    mis-schedules a ROS-time timer that is due while another timer is reset (it fires twice
+    and skips its next period), and the real-time relay re-arms its release timer per
+    command. In lockstep no node resets a timer (the relay's release timer is unused, see
+    :func:`use_system_clock`).
+    """
+    kind = os.environ.get(EXECUTOR_ENV, 'auto').strip().lower() or 'auto'
+    if kind not in EXECUTOR_KINDS:
+        raise ConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTOR_KINDS)}')
+    if kind == 'auto':
+        return 'events' if lockstep else 'single_threaded'
+    return kind
+
+
+def make_executor(kind, context=None):
+    """Return a new executor of ``kind`` (:func:`executor_kind`) on ``context``."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def add_to_executor(executor, kind, node):
+    """
+    Add ``node`` to ``executor`` of ``kind``; return the number of callbacks adapted.
+
+    rclpy 7.1.6's EventsExecutor fails (``SystemError: null argument to internal routine``) on
+    the first message of a subscription whose callback takes the message info: on that
+    executor such callbacks get an empty info mapping instead (``info.get(key)`` is None).
+    The nodes use the info in real time only (reception timestamps, publication sequence
+    numbers), where they run on the SingleThreadedExecutor.
+    """
+    adapted = 0
+    if kind == 'events':
+        for sub in node.subscriptions:
+            if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
+                sub.callback = _without_info(sub.callback)
+                adapted += 1
+    executor.add_node(node)
+    return adapted
+
+
+def _without_info(callback):
+    def message_only(msg):
+        return callback(msg, {})
+    return message_only
+
+
+def spin_once(executor, timeout_sec):
+    """
+    Spin ``executor`` once, waiting at most ``timeout_sec`` (s) for work.
+
+    Always with a timeout: ``EventsExecutor.spin()`` of rclpy 7.1.6 can hang at 100 % CPU and
+    ignore SIGINT; a ``spin_once`` loop with a bounded wait returns to Python, where the stop
+    flag is looked at.
+    """
+    executor.spin_once(timeout_sec=timeout_sec)
+
+
+class StampClock:
+    """
+    Lockstep: the node's ROS time follows the plant's sensor stamps instead of ``/clock``.
+
+    In lockstep the plant publishes ``/clock`` = t_k and then the sensors stamped t_k, and
+    nothing happens in the graph between two steps but the step's own messages; so the stamp
+    of the sensor set in hand is the simulated time, exactly (``/clock`` would only say the
+    same thing once more). The node's ``/clock`` subscription is dropped (one reception less
+    per step, and no race between the ``/clock`` and the sensor readers), and :meth:`advance`
+    sets the time override of every clock of the node (timers on the node clock then run on
+    simulated time as before). Before the first sensor message the time is 0, as under
+    ``use_sim_time`` before the first ``/clock``.
+    """
+
+    def __init__(self, node):
+        from rosgraph_msgs.msg import Clock as ClockMsg
+        source = node._time_source    # rclpy keeps the node's TimeSource private
+        source.ros_time_is_active = True    # lockstep implies simulated time
+        _drop_clock_subscription(node)
+        self._source = source
+        self._msg = ClockMsg()
+        self._last = None
+
+    def advance(self, stamp):
+        """Set the node's time to ``stamp`` (builtin_interfaces/Time) when it is a new one."""
+        key = (stamp.sec, stamp.nanosec)
+        if key != self._last:
+            self._last = key
+            self._msg.clock = stamp
+            self._source.clock_callback(self._msg)
+
+
+def use_system_clock(node):
+    """
+    Lockstep: run ``node`` on the system clock, without a ``/clock`` subscription.
+
+    For a node whose lockstep behaviour does not depend on time (the relay forwards one command
+    per command): its timers (diagnostics) then run on wall time and it receives one message
+    less per step. Its ``use_sim_time`` parameter keeps the value it was given.
+    """
+    node._time_source.ros_time_is_active = False
+
+
+def _drop_clock_subscription(node):
+    source = node._time_source
+    if source._clock_sub is not None:
+        node.destroy_subscription(source._clock_sub)
+        source._clock_sub = None
 
 
 def run(node_class, args=None, name=None):
     """
-    Run ``node_class()`` on a SingleThreadedExecutor until SIGINT/SIGTERM; return an exit code.
+    Run ``node_class()`` until SIGINT/SIGTERM; return an exit code.
 
-    0 on a stop signal (at any moment, see :mod:`.signals`) or an external shutdown; 2 with a
+    The executor is :func:`executor_kind`'s (the EventsExecutor in lockstep, where a node has
+    a ``lockstep`` attribute set, else the SingleThreadedExecutor), spun once at a time with a
+    bounded wait (:func:`spin_once`). 0 on a stop signal (at any moment, see :mod:`.signals`)
+    or an external shutdown; 2 with a
     one-line message (no traceback) when the arguments, the params file or the parameters are
     invalid: every key of the node's params-file blocks and every ``-p`` override must be one of
     the node's parameters (``parameters.NODE_SPECS[name]``) with the declared type
@@ -375,18 +501,20 @@ def _run(node_class, argv, exe, name):
         print(f'{exe}: error: invalid arguments or params file: {_one_line(e)}', file=sys.stderr)
         return 2
     node = None
+    executor = None
     code = 0
     try:
         if not signals.requested():
             node = node_class()
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
+            kind = executor_kind(getattr(node, 'lockstep', False))
+            executor = make_executor(kind)
+            add_to_executor(executor, kind, node)
             # Wakes the executor so that the loop sees a stop request (the handler cannot
             # interrupt the wait); steady, so a stalled /clock does not stop it.
             node.create_timer(STOP_POLL_PERIOD, _no_op,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
             while signals.requested() is None and rclpy.ok():
-                executor.spin_once()
+                spin_once(executor, STOP_POLL_PERIOD)
     except ExternalShutdownException:
         pass
     except _RCLError:
@@ -397,6 +525,11 @@ def _run(node_class, argv, exe, name):
         print(f'{exe}: error: {_one_line(e)}', file=sys.stderr)
         code = 2
     finally:
+        if executor is not None:
+            # Out of the executor before it is destroyed: the EventsExecutor holds the node's
+            # rcl handles in C++.
+            executor.remove_node(node)
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

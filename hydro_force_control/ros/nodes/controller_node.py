@@ -8,7 +8,8 @@ a cycle does (plausibility, velocity, target clamp, fail-closed supervision, the
 step) is the control loop's, shared with ``simulate()`` and bag replay; this node converts
 messages, owns the timer and reports on ``/diagnostics``. In ``lockstep`` the cycle runs once
 per complete sensor set stamped by the plant instead of on the timer, so a run reproduces
-``simulate()``. It fails closed (u = 0, ERROR) when sensor data is stale, absent or
+``simulate()``, and the node's time is the sensor stamps (``common.StampClock``: no ``/clock``
+subscription). It fails closed (u = 0, ERROR) when sensor data is stale, absent or
 implausible, when a cycle fails, and while another node publishes on ``valve_command``.
 """
 
@@ -20,7 +21,8 @@ from hydro_force_control.ros.interfaces import COMMAND_TOPIC, service, STATE_TOP
 from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
                                                   drop_event_handlers, ERROR, OK, ParameterGlue,
                                                   publisher, QosWatch, run, seconds,
-                                                  stamp_nanoseconds, subscription, WARN)
+                                                  stamp_nanoseconds, StampClock, subscription,
+                                                  WARN)
 from hydro_force_control.ros.parameters import (build_controller_config as build_config,
                                                 controller_specs, make_loop)
 from hydro_force_control.supervisor import Throttle
@@ -39,6 +41,8 @@ class ControllerNode(Node):
         self.glue = ParameterGlue(self, controller_specs(), build_config)
         cfg = self.glue.config
         self.lockstep = cfg.loop.lockstep
+        # Lockstep: the node's time is the plant's sensor stamps, not a /clock subscription.
+        self.stamp_clock = StampClock(self) if self.lockstep else None
         profile, start_time = None, -math.inf
         if cfg.wiring['target_scenario']:
             profile, start_time = _load_profile(cfg.wiring['target_scenario'],
@@ -95,11 +99,15 @@ class ControllerNode(Node):
         self._warn('target', self.loop.target(msg.data))
 
     def _on_pressure(self, stream, msg):
+        if self.stamp_clock is not None:
+            self.stamp_clock.advance(msg.header.stamp)
         stamp = stamp_nanoseconds(msg.header.stamp)
         self._warn(stream, self.loop.pressure(stream, msg.fluid_pressure, self._now(), stamp))
         self._after_input()
 
     def _on_joint(self, msg):
+        if self.stamp_clock is not None:
+            self.stamp_clock.advance(msg.header.stamp)
         stamp = stamp_nanoseconds(msg.header.stamp)
         self._warn('joint_states', self.loop.joint(msg.name, msg.position, msg.velocity,
                                                    self._now(), stamp))

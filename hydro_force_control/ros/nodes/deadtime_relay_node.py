@@ -28,7 +28,8 @@ Fail closed and truthful (real time):
 
 Lockstep: exactly ``deadtime / period`` samples of delay (:class:`DelayLine`), one command out
 per command in, which is what keeps a lockstep run identical to ``simulate()`` (no silence zero:
-the plant's ``lockstep_timeout`` governs). Reports the measured delay (``~/measured_delay``,
+the plant's ``lockstep_timeout`` governs), and no ``/clock`` subscription: the node runs on the
+system clock, which only its diagnostics use. Reports the measured delay (``~/measured_delay``,
 std_msgs/Float64, the delay of the newest command of each release) and the counts on
 ``/diagnostics``.
 """
@@ -41,7 +42,8 @@ from hydro_force_control.deadtime import (clamp_command, delay_samples, DelayLin
 from hydro_force_control.ros.interfaces import COMMAND_TOPIC, DELAYED_COMMAND_TOPIC
 from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, ERROR,
                                                   finite, OK, ParameterGlue, publisher, QosWatch,
-                                                  run, seconds, subscription, WARN)
+                                                  run, seconds, subscription,
+                                                  use_system_clock, WARN)
 from hydro_force_control.ros.parameters import relay_specs
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -75,6 +77,8 @@ class DeadtimeRelayNode(Node):
         self.line = None
         if self.lockstep:
             self.line = DelayLine(delay_samples(cfg['deadtime'], cfg['period']))
+            # One command out per command in needs no time: no /clock (common.py).
+            use_system_clock(self)
         self.gaps = SequenceGaps()
         # The one release timer is armed for the earliest of: the due time of the oldest queued
         # command, the silence deadline. It may fire early (it is only ever moved earlier, so a
