@@ -8,8 +8,10 @@ driving ``/clock``. rclpy is imported inside the functions, so the module import
 """
 
 import math
+import os
 from pathlib import Path
 import sys
+import threading
 import time
 
 from hydro_force_control.bag import BagError, CommandError, storage
@@ -74,6 +76,23 @@ def _hidden(topic):
     return any(part.startswith('_') for part in topic.split('/') if part)
 
 
+def make_executor(context):
+    """
+    Return the recorder's executor: the EventsExecutor, or the SingleThreadedExecutor.
+
+    The EventsExecutor runs callbacks in arrival order (what sim-time stamps rely on, see
+    :class:`BagRecorder`) at about a quarter of the CPU per message. The environment variable
+    ``HFC_EXECUTOR=single_threaded`` (the nodes' switch, ``ros.nodes.common``) picks the
+    other; the recorder has no subscription callback that takes the message info and no timer
+    that is reset, which rclpy 7.1.6's EventsExecutor gets wrong.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    if os.environ.get('HFC_EXECUTOR', '').strip().lower() == 'single_threaded':
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
 class BagRecorder:
     """
     An rclpy node that records topics into a :class:`storage.BagWriter` as raw CDR bytes.
@@ -81,17 +100,29 @@ class BagRecorder:
     Topics are subscribed once a publisher is discovered, with the type and RIHS01 hash the
     publishers announce and a QoS that matches all of them (reliable only if every publisher
     is); the publishers' QoS are stored as ``offered_qos_profiles``. Timestamps are the node
-    clock at reception (sim time with ``use_sim_time``). The controller's parameters are read
-    once with the ``get_parameters`` service of ``params_node``.
+    clock at reception, or with ``use_sim_time`` the ``/clock`` time at reception: the
+    recorder keeps its own ``/clock`` subscription (best effort, ``RECORD_DEPTH`` deep, made
+    before any other), so that on an executor that runs callbacks in arrival order (the
+    EventsExecutor, :func:`make_executor`) a message gets the time of the last ``/clock`` that
+    arrived before it, however far the recorder lags (rclpy's own ``/clock`` subscription is 1
+    deep: a lagging recorder would stamp queued messages with a later time). In lockstep that
+    is the step that published the message. The controller's parameters are read once with
+    the ``get_parameters`` service of ``params_node``.
     """
 
     def __init__(self, context, writer, topics=None, all_topics=False, use_sim_time=False,
                  params_node='/controller', name=RECORDER_NAME, log=None):
         from rclpy.clock import Clock, ClockType
         from rclpy.node import Node
-        from rclpy.parameter import Parameter
-        self.node = Node(name, context=context, parameter_overrides=[
-            Parameter('use_sim_time', value=bool(use_sim_time))])
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock as ClockMsg
+        self.node = Node(name, context=context)
+        self.use_sim_time = bool(use_sim_time)
+        self._sim_ns = 0      # the /clock time (ns); 0 before the first, as rclpy's sim time
+        if self.use_sim_time:
+            self.node.create_subscription(
+                ClockMsg, '/clock', self._on_clock,
+                QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT))
         self.writer = writer
         self.log = log or _stderr
         self.topics = None if all_topics else list(topics or interfaces.PACKAGE_TOPICS)
@@ -148,8 +179,12 @@ class BagRecorder:
             return []
         return [t for t in self.topics if t not in self.subscriptions and t not in self.skipped]
 
+    def _on_clock(self, msg):
+        self._sim_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
     def _on_message(self, topic, data):
-        self.writer.write(topic, self._clock.now().nanoseconds, data)
+        stamp = self._sim_ns if self.use_sim_time else self._clock.now().nanoseconds
+        self.writer.write(topic, stamp, data)
         self.counts[topic] += 1
 
     def _fetch_parameters(self):
@@ -205,16 +240,20 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
     log = log or _stderr
     storage.check_output_dir(output)
+    stop = _StopSignals()
     context = Context()
-    rclpy.init(context=context, args=args)
+    # The stop signals only set a flag that the loop reads: a KeyboardInterrupt raised inside
+    # a callback would be logged by the EventsExecutor as a fatal callback error.
+    rclpy.init(context=context, args=args, signal_handler_options=SignalHandlerOptions.NO)
     writer = None
     recorder = None
     try:
         writer = storage.BagWriter(output)
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         wanted = ('every visible topic' if all_topics else
                   ', '.join(topics or interfaces.PACKAGE_TOPICS))
         log(f'bag record: recording into {output}: {wanted}'
@@ -227,7 +266,7 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
         end = math.inf if duration is None else start + duration
         next_progress = start + progress_period
         try:
-            while time.monotonic() < end and context.ok():
+            while time.monotonic() < end and context.ok() and not stop.requested:
                 executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
                 now = time.monotonic()
                 if now >= next_progress:
@@ -244,6 +283,29 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
             _report_end(recorder, output, log)
             recorder.destroy()
         rclpy.try_shutdown(context=context)
+        stop.restore()
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM set ``requested`` (main thread only) until :meth:`restore`."""
+
+    def __init__(self):
+        import signal
+        self.requested = None
+        self._saved = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        self.requested = signum
+
+    def restore(self):
+        """Put the previous handlers back."""
+        import signal
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+        self._saved = {}
 
 
 def _record_progress(counts, elapsed):
