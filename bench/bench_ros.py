@@ -1,23 +1,32 @@
 """
-ROS benchmarks: controller latency, loop jitter, relay delay error, CPU share, lockstep speed.
+ROS benchmarks: controller latency, loop jitter (quiet and under load), relay delay error, CPU
+share, lockstep speed of each runtime candidate.
 
 Run with ``python -m bench ros`` (``make bench`` sets the ROS environment). Each figure comes
-from real node processes over Fast DDS on this machine, next to the same measurement of a bare
-rclpy echo process (``python -m bench.bench_ros echo``: same QoS, same executor, no control law,
-no diagnostics), which is the floor of the measurement here:
+from real node processes over Fast DDS on this machine and is printed next to its floor: the
+same measurement of a bare rclpy process (``python -m bench.bench_ros echo`` / ``ring``: same
+topics, QoS, messages and executor, no work), with the ratio, the goal and the load average
+(:mod:`bench.report`):
 
 * sensor-to-command latency: the controller in ``lockstep`` (sensor-triggered) mode, from the
   publication of a complete sensor set (after its third publish) to the arrival of its
   ``valve_command`` in the bench process. One set per 10 ms and one command per set, so each
   command is paired with the set it answers; a set not answered before the next one is sent
   counts as lost (reported), never paired with a later command;
-* loop period jitter: the controller's own tick times (``~/state`` t, taken first thing in the
+* loop period error: the controller's own tick times (``~/state`` t, taken first thing in the
   timer callback) at 100 Hz, minus 10 ms, while it is fed sensors and a target at 100 Hz;
+* both again under a background load of ``LOAD_CORES`` (``BackgroundLoad``: busy loops in
+  child processes that end by themselves after the measurement, so the bench's own load is
+  bounded in time; the machine's other load comes on top and is printed);
 * relay delay error: ``~/measured_delay`` minus ``deadtime`` (inside the relay) and the
   end-to-end error seen by the bench (two DDS hops and the bench's own executor included);
 * controller CPU share: utime + stime of the controller process over the jitter run;
-* lockstep real-time factor: simulated seconds per wall second of a lockstep ``bringup`` run
-  (three node processes plus bringup's recorder).
+* lockstep real-time factor (simulated seconds per wall second, and the CPU time of all its
+  processes per step) of ``bringup`` on each runtime candidate: three node processes on the
+  SingleThreadedExecutor, three node processes on the EventsExecutor (the default), the nodes
+  in one process (``--single-process``); each beside the bare ring on the same runtime. The
+  ring with ``/clock`` in the controller and relay (as lockstep was before) shows what the
+  ``/clock`` receptions cost.
 
 Every percentile is printed with its sample count. The bench process is one of the processes
 sharing the machine's cores: its publishing, receiving and timestamping are part of each
@@ -25,40 +34,58 @@ end-to-end figure, which is why the echo floor is measured the same way.
 """
 
 from dataclasses import replace
+import glob
 import os
+import resource
 import signal
 import subprocess
 import sys
 import time
 
+from bench.report import figure_line, LoadWatch, percentiles
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import numpy as np
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SECONDS = 10.0
 WARM_UP_SECONDS = 2.0
 PERIOD = 0.01
+# Background load of the "under load" figures: this many cores' worth of busy loops.
+LOAD_CORES = 1.5
+LOCKSTEP_STEPS = 1000
+GOAL_LATENCY = ('p99 < 2 ms', lambda v: v < 2.0)
+GOAL_JITTER = ('p99 < 1 ms', lambda v: v < 1.0)
+GOAL_RELAY = ('p99 < 1 ms', lambda v: v < 1.0)
+GOAL_LOCKSTEP = ('>= 10x (goal 20x)', lambda v: v >= 10.0)
 
 
-def _start(name, **arguments):
+def _env(**extra):
+    env = os.environ.copy()
+    env.update({k: v for k, v in extra.items() if v is not None})
+    return env
+
+
+def _start(name, env=None, **arguments):
     entry = next(e for e in NODES if e.name == name)
     args = ros_arguments(entry, {k: str(v) for k, v in arguments.items() if k != 'extra'})
     for k, v in arguments.get('extra', {}).items():
         args += ['-p', f'{name}:{k}:={v}']
-    return subprocess.Popen([sys.executable, '-m', entry.module] + args, env=os.environ.copy(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen([sys.executable, '-m', entry.module] + args,
+                            env=env or os.environ.copy(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
 
 
 def _start_echo(*flags):
     return subprocess.Popen([sys.executable, '-m', 'bench.bench_ros', 'echo', *flags],
                             env=os.environ.copy(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL,
-                            cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+                            stderr=subprocess.DEVNULL, cwd=ROOT)
 
 
 def _stop(proc):
-    proc.send_signal(signal.SIGINT)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
     try:
         proc.wait(timeout=10)
     except subprocess.TimeoutExpired:
@@ -67,17 +94,61 @@ def _stop(proc):
 
 
 def _cpu_seconds(pid):
-    with open(f'/proc/{pid}/stat') as f:
-        parts = f.read().rsplit(')', 1)[1].split()
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            parts = f.read().rsplit(')', 1)[1].split()
+    except OSError:
+        return 0.0
     return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def _percentiles(x):
-    x = np.asarray(x, dtype=float)
-    if x.size == 0:
-        return {'p50': float('nan'), 'p99': float('nan'), 'n': 0}
-    return {'p50': float(np.percentile(x, 50)), 'p99': float(np.percentile(x, 99)),
-            'n': int(x.size)}
+def _children_cpu_seconds():
+    # utime + stime of this process and of its running children (not of exited ones).
+    pids = []
+    for path in glob.glob(f'/proc/{os.getpid()}/task/*/children'):
+        try:
+            with open(path) as f:
+                pids += [int(x) for x in f.read().split()]
+        except OSError:
+            pass
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    return me.ru_utime + me.ru_stime + sum(_cpu_seconds(p) for p in pids)
+
+
+class BackgroundLoad:
+    """
+    ``cores`` worth of busy loops in child processes for at most ``seconds`` (a context).
+
+    Each child alternates 7.5 ms of spinning and 2.5 ms of sleep (75 % of a core) and exits by
+    itself at its deadline, so the load ends even if the bench is killed.
+    """
+
+    CODE = ('import sys, time\n'
+            'end = time.monotonic() + float(sys.argv[1]); duty = float(sys.argv[2])\n'
+            'while time.monotonic() < end:\n'
+            '    t = time.monotonic()\n'
+            '    while time.monotonic() - t < 0.01 * duty:\n'
+            '        pass\n'
+            '    time.sleep(0.01 * (1.0 - duty))\n')
+
+    def __init__(self, cores=LOAD_CORES, seconds=60.0):
+        self.cores = cores
+        self.seconds = seconds
+        self.procs = []
+
+    def __enter__(self):
+        n = max(1, int(np.ceil(self.cores / 0.75)))
+        duty = self.cores / n
+        self.procs = [subprocess.Popen([sys.executable, '-c', self.CODE, str(self.seconds),
+                                        str(duty)]) for _ in range(n)]
+        time.sleep(1.0)     # let the load average start to see it
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            p.kill()
+            p.wait()
+        return False
 
 
 class _Io:
@@ -95,7 +166,7 @@ class _Io:
         self.pub_j = self.node.create_publisher(JointState, 'joint_states', q)
         self.pub_u = self.node.create_publisher(Float64, 'valve_command', q)
         self.pub_target = self.node.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
-        self.commands, self.states, self.delays, self.delayed = [], [], [], []
+        self.commands, self.states, self.delays, self.delayed, self.ticks = [], [], [], [], []
         self.pending = None         # send time of the sensor set not answered yet
         self.lost = 0
         self.sub_command = self.node.create_subscription(Float64, 'valve_command',
@@ -108,6 +179,8 @@ class _Io:
         self.node.create_subscription(
             Float64, 'valve_command_delayed',
             lambda m: self.delayed.append((time.perf_counter(), m.data)), q)
+        self.node.create_subscription(Float64, 'echo_tick', lambda m: self.ticks.append(m.data),
+                                      q)
         drop_event_handlers(self.node)     # the bench is one of the processes being timed
         self._h = FluidPressure(fluid_pressure=3e5 + ATMOSPHERIC_PRESSURE)
         self._r = FluidPressure(fluid_pressure=3e5 * 8.04e-4 / 5.5e-4 + ATMOSPHERIC_PRESSURE)
@@ -180,7 +253,7 @@ def _latency(executor, io, proc):
             io.pending = None
     finally:
         _stop(proc)
-    return dict(_percentiles(np.array(io.commands) * 1e3), lost=io.lost)
+    return dict(percentiles(np.array(io.commands) * 1e3), lost=io.lost)
 
 
 def _jitter(executor, io, proc, times):
@@ -193,30 +266,33 @@ def _jitter(executor, io, proc, times):
     finally:
         _stop(proc)
     t = np.array(times)
-    return _percentiles(np.abs(np.diff(t) - PERIOD) * 1e3), cpu
+    return percentiles(np.abs(np.diff(t) - PERIOD) * 1e3), cpu
 
 
-def bench_controller(executor, io):
-    """Return latency, jitter and CPU figures of the controller node and of the bare echo."""
+def bench_controller(executor, io, label=''):
+    """Print latency, jitter and CPU figures of the controller node beside the bare echo."""
     out = {}
-    out['latency_ms'] = _latency(executor, io, _start('controller',
-                                                      extra={'lockstep': 'true'}))
-    out['latency_floor_echo_ms'] = _latency(executor, io, _start_echo())
+    load = LoadWatch()
+    out['latency_ms'] = _latency(executor, io, _start('controller', extra={'lockstep': 'true'}))
+    out['latency_floor_echo_ms'] = _latency(executor, io, _start_echo('--events'))
+    print(figure_line(f'sensor-to-command latency{label}', out['latency_ms'], ' ms',
+                      out['latency_floor_echo_ms'], GOAL_LATENCY, load.mean()), flush=True)
+    load = LoadWatch()
     out['jitter_ms'], out['controller_cpu_share'] = _jitter(
         executor, io, _start('controller'), io.states)
-    ticks = []
-    sub = io.node.create_subscription(io.Float64, 'echo_tick',
-                                      lambda m: ticks.append(m.data), 100)
-    try:
-        out['jitter_floor_echo_ms'], out['echo_cpu_share'] = _jitter(
-            executor, io, _start_echo('--timer'), ticks)
-    finally:
-        io.node.destroy_subscription(sub)
+    out['jitter_floor_echo_ms'], out['echo_cpu_share'] = _jitter(
+        executor, io, _start_echo('--timer'), io.ticks)
+    load = load.mean()
+    print(figure_line(f'loop period error at 100 Hz{label}', out['jitter_ms'], ' ms',
+                      out['jitter_floor_echo_ms'], GOAL_JITTER, load), flush=True)
+    print(figure_line(f'controller CPU share{label}', 100 * out['controller_cpu_share'], ' %',
+                      100 * out['echo_cpu_share'], None, load, 'of one core'), flush=True)
     return out
 
 
 def bench_relay(executor, io, deadtime=0.3):
-    """Return the relay's delay error, inside the relay and end to end."""
+    """Print the relay's delay error, inside the relay and end to end."""
+    load = LoadWatch()
     proc = _start('deadtime_relay', deadtime=deadtime)
     try:
         _matched(executor, lambda: io.pub_u.get_subscription_count() > 0)
@@ -233,27 +309,51 @@ def bench_relay(executor, io, deadtime=0.3):
         _spin(executor, deadtime + 0.3)
     finally:
         _stop(proc)
-    internal = np.abs(np.array(io.delays) - deadtime) * 1e3
-    e2e = [abs(t - sent[v] - deadtime) * 1e3 for t, v in io.delayed if v in sent]
-    return {'relay_error_ms': _percentiles(internal), 'relay_end_to_end_error_ms':
-            _percentiles(e2e)}
+    internal = percentiles(np.abs(np.array(io.delays) - deadtime) * 1e3)
+    e2e = percentiles([abs(t - sent[v] - deadtime) * 1e3 for t, v in io.delayed if v in sent])
+    load = load.mean()
+    print(figure_line('relay delay error, inside the relay', internal, ' ms', None, GOAL_RELAY,
+                      load), flush=True)
+    print(figure_line('relay delay error, end to end (2 DDS hops)', e2e, ' ms', None, None,
+                      load), flush=True)
+    return {'relay_error_ms': internal, 'relay_end_to_end_error_ms': e2e}
 
 
-def bench_lockstep(duration=10.0, deadtime=0.3):
-    """Return the lockstep real-time factor of an E3-like run (stabilizer, 0.3 s deadtime)."""
+def lockstep_factor(executor_kind=None, single_process=False, steps=LOCKSTEP_STEPS,
+                    deadtime=0.3):
+    """
+    Return (real-time factor, CPU ms per step) of a lockstep ``bringup`` run (E3-like).
+
+    Measured from the first ``~/state`` to the last, with the CPU time of bringup and its node
+    processes over the same span. ``executor_kind`` sets ``HFC_EXECUTOR`` for the run.
+    """
     from hydro_force_control.sim.scenario import Scenario
     from hydro_force_control.target import TargetProfile
     from hydro_force_control.tools import bringup
+    duration = steps * PERIOD
     scenario = replace(Scenario(), deadtime=deadtime, duration=duration, start_time=0.5,
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 5.0]))
-    stamps = []
+    marks = {}
 
     def progress(recorder):
-        stamps[:] = [recorder.states[0][1], recorder.states[-1][1], len(recorder.states)]
-    bringup.run({}, scenario, lockstep=True, progress=progress)
-    wall = stamps[1] - stamps[0]
-    return {'lockstep_real_time_factor': (stamps[2] - 1) * scenario.controller.period / wall,
-            'lockstep_steps': stamps[2]}
+        n = recorder.states.count
+        if n >= 1 and 'first' not in marks:
+            marks['first'] = (time.monotonic(), n, _children_cpu_seconds())
+        if n >= steps - 10 and 'last' not in marks:
+            marks['last'] = (time.monotonic(), n, _children_cpu_seconds())
+    saved = os.environ.get('HFC_EXECUTOR')
+    if executor_kind:
+        os.environ['HFC_EXECUTOR'] = executor_kind
+    try:
+        bringup.run({}, scenario, lockstep=True, progress=progress,
+                    single_process=single_process)
+    finally:
+        if saved is None:
+            os.environ.pop('HFC_EXECUTOR', None)
+        else:
+            os.environ['HFC_EXECUTOR'] = saved
+    (t0, n0, c0), (t1, n1, c1) = marks['first'], marks['last']
+    return (n1 - n0) * PERIOD / (t1 - t0), (c1 - c0) / (n1 - n0) * 1e3
 
 
 def echo_main(argv):
@@ -261,9 +361,10 @@ def echo_main(argv):
     Run the bare echo: the floor of the latency and jitter measurements.
 
     Subscribes the three sensor topics with the controller's lockstep QoS and publishes one
-    ``valve_command`` per complete set (same stamp on all three), on a SingleThreadedExecutor;
-    with ``--timer`` it instead runs a 100 Hz timer that publishes its node-clock time on
-    ``echo_tick``, while still taking the sensors and the target (as the controller does).
+    ``valve_command`` per complete set (same stamp on all three), on the controller's lockstep
+    executor (``--events``) or the SingleThreadedExecutor; with ``--timer`` it instead runs a
+    100 Hz timer that publishes its node-clock time on ``echo_tick``, while still taking the
+    sensors and the target (as the real-time controller does, on the SingleThreadedExecutor).
     """
     import rclpy
     from hydro_force_control.ros.nodes.common import qos
@@ -296,138 +397,192 @@ def echo_main(argv):
             tick.data = node.get_clock().now().nanoseconds * 1e-9
             pub_tick.publish(tick)
         node.create_timer(PERIOD, on_timer)
-    return _spin_bare(node)
+    return _spin_bare([node], 'events' if '--events' in argv else 'single_threaded')
 
 
-def _spin_bare(node):
-    """Spin a bare floor node as the package's nodes spin (no QoS event handlers); return 0."""
+def _spin_bare(nodes, kind):
+    """Spin bare floor nodes as the package's nodes spin (no QoS event handlers); return 0."""
     import rclpy
-    from hydro_force_control.ros.nodes.common import drop_event_handlers
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    drop_event_handlers(node)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    from hydro_force_control.ros.nodes.common import (add_to_executor, drop_event_handlers,
+                                                      make_executor, spin_once)
+    from rclpy.executors import ExternalShutdownException
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *a: stop.append(1))
+    executor = make_executor(kind)
+    for node in nodes:
+        drop_event_handlers(node)
+        add_to_executor(executor, kind, node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop and rclpy.ok():
+            spin_once(executor, 0.05)
+    except ExternalShutdownException:
         pass
     finally:
-        node.destroy_node()
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 
 
-def ring_main(role, steps):
+def ring_nodes(roles, steps, clock):
     """
-    Run one bare process of the lockstep floor ring (``python -m bench.bench_ros ring ROLE``).
+    Return the bare nodes of the lockstep floor ring for ``roles`` (plant, controller, relay).
 
     The same topics, types, QoS and messages per step as the lockstep graph, with none of the
     work: ``plant`` publishes /clock, three sensors and a 12-value truth per step and steps on
-    the k-th ``valve_command_delayed``; ``controller`` (sim time) answers each complete sensor
-    set with ``valve_command`` and a 15-value state; ``relay`` (sim time) forwards each command.
-    Default nodes (parameter services on) without QoS event handlers, like the package's nodes.
+    the k-th ``valve_command_delayed`` (or after 1 s without it); ``controller`` answers each
+    complete sensor set with ``valve_command`` and a 15-value state; ``relay`` forwards each
+    command. With ``clock`` the controller and relay run on sim time (a /clock subscription
+    each, as lockstep was before). Default nodes (parameter services on).
     """
-    import rclpy
     from hydro_force_control.ros.nodes.common import qos
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import FluidPressure, JointState
     from std_msgs.msg import Float64, Float64MultiArray
-    rclpy.init(args=[])
-    sim = [Parameter('use_sim_time', value=role != 'plant')]
-    node = Node(f'ring_{role}', parameter_overrides=sim)
-    state = {'k': 0, 'commands': 0, 'started': False}
-    if role == 'plant':
-        pubs = [node.create_publisher(Clock, '/clock', qos('clock')),
-                node.create_publisher(FluidPressure, 'head_pressure', qos('sensor_publisher')),
-                node.create_publisher(FluidPressure, 'rod_pressure', qos('sensor_publisher')),
-                node.create_publisher(JointState, 'joint_states', qos('sensor_publisher')),
-                node.create_publisher(Float64MultiArray, 'plant/truth', qos('state'))]
-        clock, head, rod = Clock(), FluidPressure(), FluidPressure()
-        joint = JointState(name=['cylinder'], position=[0.0])
-        truth = Float64MultiArray(data=[0.0] * 12)
+    nodes = []
+    for role in roles:
+        sim = [Parameter('use_sim_time', value=clock and role != 'plant')]
+        node = Node(f'ring_{role}', parameter_overrides=sim)
+        nodes.append(node)
+        if role == 'plant':
+            _ring_plant(node, steps, qos, Clock, FluidPressure, JointState, Float64,
+                        Float64MultiArray)
+        elif role == 'controller':
+            pub_u = node.create_publisher(Float64, 'valve_command', qos('command'))
+            pub_state = node.create_publisher(Float64MultiArray, 'controller/state',
+                                              qos('state'))
+            u, out = Float64(), Float64MultiArray(data=[0.0] * 15)
+            stamps = {}
 
-        def step():
-            ns = state['k'] * 10_000_000
-            clock.clock.sec, clock.clock.nanosec = divmod(ns, 1_000_000_000)
-            pubs[0].publish(clock)
-            for pub, msg in ((pubs[1], head), (pubs[2], rod), (pubs[3], joint)):
-                msg.header.stamp = clock.clock
-                pub.publish(msg)
-            pubs[4].publish(truth)
+            def on(stream, msg, stamps=stamps, pub_u=pub_u, pub_state=pub_state, u=u,
+                   out=out):
+                stamps[stream] = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+                if len(stamps) == 3 and len(set(stamps.values())) == 1:
+                    sec, nanosec = stamps.popitem()[1]
+                    stamps.clear()
+                    pub_u.publish(u)
+                    out.data[0] = sec + nanosec * 1e-9
+                    pub_state.publish(out)
+            for stream, msg_type in (('head_pressure', FluidPressure),
+                                     ('rod_pressure', FluidPressure),
+                                     ('joint_states', JointState)):
+                node.create_subscription(msg_type, stream, lambda m, s=stream: on(s, m),
+                                         qos('sensor_lockstep'))
+        else:
+            pub = node.create_publisher(Float64, 'valve_command_delayed', qos('command'))
+            node.create_subscription(Float64, 'valve_command', pub.publish, qos('command'))
+    return nodes
 
-        def on_command(msg):
-            state['commands'] += 1
-            if state['started'] and state['commands'] >= state['k'] + 1 and state['k'] < steps:
-                state['k'] += 1
+
+def _ring_plant(node, steps, qos, Clock, FluidPressure, JointState, Float64, Float64MultiArray):
+    state = {'k': 0, 'commands': 0, 'started': False, 'last': (0, time.monotonic())}
+    pubs = [node.create_publisher(Clock, '/clock', qos('clock')),
+            node.create_publisher(FluidPressure, 'head_pressure', qos('sensor_publisher')),
+            node.create_publisher(FluidPressure, 'rod_pressure', qos('sensor_publisher')),
+            node.create_publisher(JointState, 'joint_states', qos('sensor_publisher')),
+            node.create_publisher(Float64MultiArray, 'plant/truth', qos('state'))]
+    clock, head, rod = Clock(), FluidPressure(), FluidPressure()
+    joint = JointState(name=['cylinder'], position=[0.0])
+    truth = Float64MultiArray(data=[0.0] * 12)
+
+    def step():
+        ns = state['k'] * 10_000_000
+        clock.clock.sec, clock.clock.nanosec = divmod(ns, 1_000_000_000)
+        pubs[0].publish(clock)
+        for pub, msg in ((pubs[1], head), (pubs[2], rod), (pubs[3], joint)):
+            msg.header.stamp = clock.clock
+            pub.publish(msg)
+        pubs[4].publish(truth)
+
+    def advance():
+        state['k'] += 1
+        if state['k'] <= steps:
+            step()
+
+    def on_command(msg):
+        state['commands'] += 1
+        if state['started'] and state['commands'] >= state['k'] + 1:
+            advance()
+
+    sub = node.create_subscription(Float64, 'valve_command_delayed', on_command, qos('command'))
+    matched = [None]
+
+    def watchdog():
+        now = time.monotonic()
+        if state['started']:
+            # A command lost to discovery (published before a match): step on, as the plant's
+            # lockstep_timeout does, so that the ring cannot stall.
+            if state['k'] == state['last'][0] and now - state['last'][1] > 1.0 \
+                    and state['k'] <= steps:
+                state['commands'] = state['k'] + 1
+                advance()
+            if state['k'] != state['last'][0]:
+                state['last'] = (state['k'], now)
+            return
+        if all(p.get_subscription_count() > 0 for p in pubs[1:]) \
+                and sub.get_publisher_count() > 0:
+            matched[0] = matched[0] or now
+            if now - matched[0] >= 1.0:
+                state['started'] = True
+                state['last'] = (0, now)
                 step()
-
-        sub = node.create_subscription(Float64, 'valve_command_delayed', on_command,
-                                       qos('command'))
-        matched = [None]
-
-        def watchdog():
-            if state['started']:
-                return
-            if all(p.get_subscription_count() > 0 for p in pubs[1:]) \
-                    and sub.get_publisher_count() > 0:
-                matched[0] = matched[0] or time.monotonic()
-                if time.monotonic() - matched[0] >= 1.0:
-                    state['started'] = True
-                    step()
-        node.create_timer(0.05, watchdog)
-    elif role == 'controller':
-        pub_u = node.create_publisher(Float64, 'valve_command', qos('command'))
-        pub_state = node.create_publisher(Float64MultiArray, 'controller/state', qos('state'))
-        u, out = Float64(), Float64MultiArray(data=[0.0] * 15)
-        stamps = {}
-
-        def on(stream, msg):
-            stamps[stream] = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-            if len(stamps) == 3 and len(set(stamps.values())) == 1:
-                sec, nanosec = stamps.popitem()[1]
-                stamps.clear()
-                pub_u.publish(u)
-                out.data[0] = sec + nanosec * 1e-9
-                pub_state.publish(out)
-        for stream, msg_type in (('head_pressure', FluidPressure),
-                                 ('rod_pressure', FluidPressure), ('joint_states', JointState)):
-            node.create_subscription(msg_type, stream, lambda m, s=stream: on(s, m),
-                                     qos('sensor_lockstep'))
-    else:
-        pub = node.create_publisher(Float64, 'valve_command_delayed', qos('command'))
-        node.create_subscription(Float64, 'valve_command', pub.publish, qos('command'))
-    return _spin_bare(node)
+    node.create_timer(0.05, watchdog)
 
 
-def bench_lockstep_floor(steps=1000):
-    """Return the real-time factor of the bare lockstep ring (:func:`ring_main`) + recorder."""
+def ring_main(argv):
+    """
+    Run processes of the bare lockstep ring (``python -m bench.bench_ros ring ROLES STEPS``).
+
+    ``ROLES``: ``plant``, ``controller``, ``relay`` or several joined by ``+`` (one process,
+    one executor); then ``--events`` (EventsExecutor) and ``--clock`` (see :func:`ring_nodes`).
+    """
     import rclpy
+    roles, steps = argv[0].split('+'), int(argv[1])
+    rclpy.init(args=[])
+    nodes = ring_nodes(roles, steps, '--clock' in argv)
+    return _spin_bare(nodes, 'events' if '--events' in argv else 'single_threaded')
+
+
+def ring_factor(events, clock, single_process, steps=LOCKSTEP_STEPS):
+    """Return (real-time factor, CPU ms per step) of the bare ring with this process's recorder."""
+    import rclpy
+    from hydro_force_control.ros.nodes.common import add_to_executor, make_executor
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
+    kind = 'events' if events else 'single_threaded'
     context = Context()
     rclpy.init(context=context, args=[])
-    executor = SingleThreadedExecutor(context=context)
-    from rclpy.node import Node
+    executor = make_executor(kind, context)
     node = Node('ring_recorder', context=context)
-    executor.add_node(node)
     reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    states, truths = [], []
-    node.create_subscription(Float64MultiArray, 'controller/state',
-                             lambda m: states.append(time.monotonic()), reliable)
-    node.create_subscription(Float64MultiArray, 'plant/truth',
-                             lambda m: truths.append(list(m.data)), reliable)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    procs = [subprocess.Popen([sys.executable, '-m', 'bench.bench_ros', 'ring', role,
-                               str(steps)], env=os.environ.copy(), cwd=root,
+    states = []
+    marks = {}
+
+    def on_state(msg):
+        states.append(time.monotonic())
+        n = len(states)
+        if n == 1:
+            marks['first'] = (states[0], _children_cpu_seconds())
+        elif n == steps - 10:
+            marks['last'] = (states[-1], _children_cpu_seconds())
+    node.create_subscription(Float64MultiArray, 'controller/state', on_state, reliable)
+    node.create_subscription(Float64MultiArray, 'plant/truth', lambda m: None, reliable)
+    add_to_executor(executor, kind, node)
+    flags = (['--events'] if events else []) + (['--clock'] if clock else [])
+    groups = ['controller+relay+plant'] if single_process else ['controller', 'relay', 'plant']
+    procs = [subprocess.Popen([sys.executable, '-m', 'bench.bench_ros', 'ring', g, str(steps),
+                               *flags], env=os.environ.copy(), cwd=ROOT,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for role in ('controller', 'relay', 'plant')]
+             for g in groups]
     try:
-        end = time.monotonic() + 60.0
-        while len(states) < steps and time.monotonic() < end:
+        end = time.monotonic() + 120.0
+        while 'last' not in marks and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
     finally:
         for p in procs:
@@ -436,43 +591,66 @@ def bench_lockstep_floor(steps=1000):
         node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=context)
-    wall = states[-1] - states[0] if len(states) > 1 else float('nan')
-    return {'lockstep_floor_ring_real_time_factor': (len(states) - 1) * PERIOD / wall,
-            'lockstep_floor_ring_steps': len(states)}
+    if 'last' not in marks:
+        return float('nan'), float('nan')
+    (t0, c0), (t1, c1) = marks['first'], marks['last']
+    n = steps - 11
+    return n * PERIOD / (t1 - t0), (c1 - c0) / n * 1e3
+
+
+LOCKSTEP_CANDIDATES = (
+    # label, bringup (executor, single process), floor ring (events, clock, single process)
+    ('3 node processes, SingleThreadedExecutor', ('single_threaded', False),
+     (False, False, False)),
+    ('3 node processes, EventsExecutor (default)', (None, False), (True, False, False)),
+    ('--single-process, EventsExecutor', (None, True), (True, False, True)),
+)
+
+
+def bench_lockstep():
+    """Print the lockstep real-time factor of each runtime candidate beside its bare ring."""
+    out = {}
+    load = LoadWatch()
+    before = ring_factor(events=False, clock=True, single_process=False)
+    print(figure_line('lockstep ring as before (3 processes, SingleThreadedExecutor, /clock in '
+                      'controller and relay)', before[0], 'x', None, None, load.mean(),
+                      f'{before[1]:.2f} ms CPU per step'), flush=True)
+    out['ring_before'] = before
+    for label, (kind, single), (events, clock, ring_single) in LOCKSTEP_CANDIDATES:
+        load = LoadWatch()
+        factor, cpu = lockstep_factor(kind, single)
+        floor, floor_cpu = ring_factor(events, clock, ring_single)
+        print(figure_line(f'lockstep, {label}', factor, 'x', floor, GOAL_LOCKSTEP, load.mean(),
+                          f'CPU per step {cpu:.2f} ms (floor {floor_cpu:.2f} ms)'), flush=True)
+        out[label] = {'factor': factor, 'cpu_ms': cpu, 'floor': floor, 'floor_cpu_ms': floor_cpu}
+    return out
 
 
 def main():
     """Run every ROS benchmark and print the figures; return them as a dict."""
     import rclpy
+    from hydro_force_control.ros.nodes.common import add_to_executor, make_executor
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    print(f'ROS benchmarks ({os.cpu_count()} cores; each line: figure | floor: a bare rclpy '
+          'process doing the same messaging | ratio to the floor | goal | 1-min load average)',
+          flush=True)
     context = Context()
     rclpy.init(context=context, args=[])
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor('events', context)
     io = _Io(context)
-    executor.add_node(io.node)
-    load0 = os.getloadavg()[0]
+    add_to_executor(executor, 'events', io.node)
+    results = {}
     try:
-        results = bench_controller(executor, io)
+        results['quiet'] = bench_controller(executor, io)
+        with BackgroundLoad(LOAD_CORES, seconds=4 * (RUN_SECONDS + WARM_UP_SECONDS) + 20.0):
+            results['loaded'] = bench_controller(executor, io, f' (+{LOAD_CORES:g} cores load)')
         results.update(bench_relay(executor, io))
     finally:
         executor.remove_node(io.node)
         io.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=context)
-    results.update(bench_lockstep())
-    results.update(bench_lockstep_floor())
-    results['load_average_1min'] = (load0 + os.getloadavg()[0]) / 2.0
-    print('ROS benchmarks (goals: latency p99 < 2 ms, jitter p99 < 1 ms, relay p99 < 1 ms, '
-          'lockstep >= 10x)')
-    for key, value in results.items():
-        if isinstance(value, dict):
-            extra = f', lost {value["lost"]}' if 'lost' in value else ''
-            print(f'  {key:28s} p50 {value["p50"]:.3f}  p99 {value["p99"]:.3f}  '
-                  f'(n={value["n"]}{extra})')
-        else:
-            print(f'  {key:28s} {value:.3f}')
-    print(f'  ({os.cpu_count()} cores; the load average includes whatever else runs here)')
+    results['lockstep'] = bench_lockstep()
     return results
 
 
@@ -480,5 +658,5 @@ if __name__ == '__main__':
     if sys.argv[1:2] == ['echo']:
         sys.exit(echo_main(sys.argv[2:]))
     if sys.argv[1:2] == ['ring']:
-        sys.exit(ring_main(sys.argv[2], int(sys.argv[3])))
+        sys.exit(ring_main(sys.argv[2:]))
     main()

@@ -100,6 +100,24 @@ def test_recorded_run_reads_back_with_rosbags_as_jazzy_writes_it(lockstep_bag):
     assert storage.load_params_files([lockstep_bag / storage.PARAMS_SIDECAR]) == params
 
 
+def test_lockstep_recording_is_stamped_in_simulated_time(lockstep_bag):
+    """A 2 s lockstep run is a 2 s bag: each message at the /clock time it arrived at."""
+    rec = recording.Recording(lockstep_bag)
+    for topic in ('/head_pressure', '/rod_pressure', '/joint_states'):
+        s = rec.series[topic]
+        # The sensors of step k arrive after the step's /clock: stamped t_k, their header.
+        np.testing.assert_array_equal(s.t_ns, s.stamp_ns)
+        assert s.t_ns[0] == 0 and s.t_ns[-1] == (STEPS - 1) * 10_000_000
+    state = rec.series[interfaces.STATE_TOPIC]
+    t_state = np.round(state.values[:, STATE_FIELDS.index('t')] * 1e9).astype(np.int64)
+    # The controller's outputs race the next step's /clock (the plant may already have it):
+    # the step that published them, or the next one.
+    assert set(np.unique(state.t_ns - t_state)) <= {0, 10_000_000}
+    with Reader(lockstep_bag) as r:
+        assert r.start_time == 0
+        assert r.end_time - r.start_time <= STEPS * 10_000_000 + 1
+
+
 def test_replay_with_recorded_parameters_reproduces_the_commands_exactly(lockstep_bag, tmp_path):
     out = tmp_path / 'same'
     assert bag.main(['replay', str(lockstep_bag), '--out', str(out)]) == 0
