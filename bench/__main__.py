@@ -2,10 +2,13 @@
 Run every benchmark module ``bench/bench_*.py`` (``make bench``); each prints its figures.
 
 Benchmarks measure and print; they do not assert, so a noisy machine cannot make them flake.
-``python -m bench core plant`` runs only the named modules.
+``python -m bench core plant`` runs only the named modules. Each module's heading carries the
+load average when it starts (the machine may be shared), and the ROS and bag figures print it
+per line with their floors (:mod:`bench.report`).
 """
 
 import importlib
+import os
 from pathlib import Path
 import sys
 
@@ -21,7 +24,9 @@ def main(argv=None):
                   file=sys.stderr)
             return 2
     for name in selected:
-        print(f'\n=== bench_{name} ===', flush=True)
+        load = ' / '.join(f'{x:.2f}' for x in os.getloadavg())
+        print(f'\n=== bench_{name} === (load average 1/5/15 min: {load}; '
+              f'{os.cpu_count()} cores)', flush=True)
         importlib.import_module(f'bench.bench_{name}').main()
     return 0
 

@@ -1,11 +1,16 @@
 """
-Bag benchmarks: record throughput without loss, offline replay speed.
+Bag benchmarks: record throughput without loss, play memory, offline replay speed.
 
 Run with ``python -m bench.bench_bag`` (``make bench`` sets the ROS environment).
 
 * record throughput: ``bag record`` (a separate process, raw subscriptions, reliable) records
   the package's eight 100 Hz topics published by this process at 1x, 10x, 20x and 40x their
-  rates for a few seconds; printed: messages/s offered and recorded, and the loss;
+  rates for a few seconds; printed: messages/s offered and recorded, and the loss (goal: none
+  at 20x);
+* play memory: a one-hour bag of the package's topics (eight at 100 Hz and three nodes'
+  ``/diagnostics`` at 1 Hz, 2.9 million messages, written with the package's writer) played
+  by ``bag play`` (a separate process, as fast as it can publish) for ``PLAY_SECONDS``; printed:
+  its resident memory (VmRSS) over time and at its peak (goal: < 150 MB), and how far it got;
 * offline replay speed: a simulated 22 s E3 run written as a bag (sensors, target, state),
   decoded (:class:`recording.Recording`) and replayed from the state topic (exact) and from the
   sensor topics; printed: recorded seconds per wall second.
@@ -30,6 +35,8 @@ from hydro_force_control.sim.simulation import simulate
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+PLAY_SECONDS = 30.0
+HOUR = 3600
 RECORD_SECONDS = 3.0
 TOPIC_RATE = 100.0
 SPEEDUPS = (1, 10, 20, 40)
@@ -58,6 +65,7 @@ def _publishers(node):
 def record_throughput():
     """Print messages/s recorded without loss at multiples of the package's topic rates."""
     import rclpy
+    from bench.report import figure_line, LoadWatch
     from rclpy.context import Context
     from rclpy.node import Node
     context = Context()
@@ -68,6 +76,7 @@ def record_throughput():
     try:
         for speed in SPEEDUPS:
             out = Path(tmp) / f'x{speed}'
+            load = LoadWatch()
             proc = subprocess.Popen(
                 [sys.executable, '-m', 'hydro_force_control.tools.bag', 'record', '-o',
                  str(out), '--params-node', ''], env=os.environ.copy(),
@@ -96,13 +105,117 @@ def record_throughput():
             info = storage.bag_info(out)
             got = sum(c for t, (_, c) in info['topics'].items()
                       if t in interfaces.PACKAGE_TOPICS and t != '/diagnostics')
-            print(f'record {speed:3d}x topic rates: offered {sent / wall:8.0f} msg/s, recorded '
-                  f'{got / wall:8.0f} msg/s, lost {sent - got:6d} of {sent}', flush=True)
+            note = (f'offered {sent / wall:.0f} msg/s, recorded {got / wall:.0f} msg/s, '
+                    f'lost {sent - got} of {sent}')
+            goal = ('no loss at 20x', lambda v: v == 0) if speed == 20 else None
+            print(figure_line(f'bag record, {speed}x the topic rates', sent - got,
+                              ' messages lost', None, goal, load.mean(), note), flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         import shutil
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_hour_bag(path, seconds=HOUR):
+    """Write ``seconds`` of the package's topics at their rates; return the message count."""
+    ts = storage.typestore()
+    T = ts.types
+    w = storage.BagWriter(path)
+    layout = T['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+
+    def header(ns):
+        return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+            sec=ns // 10 ** 9, nanosec=ns % 10 ** 9), frame_id='')
+    # One message per topic, serialized once (playing does not look inside).
+    samples = {
+        '/head_pressure': ('sensor_msgs/msg/FluidPressure', T['sensor_msgs/msg/FluidPressure'](
+            header=header(0), fluid_pressure=401325.0, variance=0.0)),
+        '/rod_pressure': ('sensor_msgs/msg/FluidPressure', T['sensor_msgs/msg/FluidPressure'](
+            header=header(0), fluid_pressure=540000.0, variance=0.0)),
+        '/joint_states': ('sensor_msgs/msg/JointState', T['sensor_msgs/msg/JointState'](
+            header=header(0), name=['cylinder'], position=np.array([0.1]),
+            velocity=np.array([]), effort=np.array([]))),
+        '/target_force': ('std_msgs/msg/Float64', T['std_msgs/msg/Float64'](data=500.0)),
+        '/valve_command': ('std_msgs/msg/Float64', T['std_msgs/msg/Float64'](data=0.01)),
+        '/valve_command_delayed': ('std_msgs/msg/Float64', T['std_msgs/msg/Float64'](data=0.0)),
+        '/controller/state': ('std_msgs/msg/Float64MultiArray',
+                              T['std_msgs/msg/Float64MultiArray'](
+                                  layout=layout, data=np.full(len(STATE_FIELDS), 0.5))),
+        '/plant/truth': ('std_msgs/msg/Float64MultiArray', T['std_msgs/msg/Float64MultiArray'](
+            layout=layout, data=np.full(len(TRUTH_FIELDS), 0.5))),
+    }
+    diagnostic = ts.serialize_cdr(T['diagnostic_msgs/msg/DiagnosticArray'](
+        header=header(0), status=[T['diagnostic_msgs/msg/DiagnosticStatus'](
+            level=0, name='hydro_force_control: controller', message='controlling',
+            hardware_id='/controller', values=[T['diagnostic_msgs/msg/KeyValue'](
+                key=f'key_{i}', value='0.5') for i in range(20)])]),
+        'diagnostic_msgs/msg/DiagnosticArray')
+    data = {}
+    for topic, (msgtype, msg) in samples.items():
+        w.add_topic(topic, msgtype, [storage.make_qos()])
+        data[topic] = ts.serialize_cdr(msg, msgtype)
+    w.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', [storage.make_qos()])
+    n = 0
+    t0 = 10 ** 9
+    for k in range(int(seconds * TOPIC_RATE)):
+        ns = t0 + k * 10_000_000
+        for topic, raw in data.items():
+            w.write(topic, ns, raw)
+        n += len(data)
+        if k % int(TOPIC_RATE) == 0:
+            for _ in range(3):
+                w.write('/diagnostics', ns, diagnostic)
+            n += 3
+        if k % int(TOPIC_RATE) == 0:
+            w.flush()     # one chunk per second, as the recorder writes them
+    w.close()
+    return n
+
+
+def _rss_mib(pid):
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def play_memory(seconds=PLAY_SECONDS):
+    """Print the resident memory of ``bag play`` playing a one-hour bag for ``seconds``."""
+    from bench.report import figure_line, LoadWatch
+    with tempfile.TemporaryDirectory(prefix='hfc_bench_play_') as tmp:
+        path = Path(tmp) / 'hour'
+        t0 = time.monotonic()
+        n = write_hour_bag(path)
+        size = sum(p.stat().st_size for p in path.iterdir()) / 2 ** 20
+        print(f'one-hour bag: {n} messages, {size:.0f} MiB, written in '
+              f'{time.monotonic() - t0:.0f} s', flush=True)
+        load = LoadWatch()
+        proc = subprocess.Popen([sys.executable, '-m', 'hydro_force_control.tools.bag', 'play',
+                                 str(path), '--rate', '1000'], env=os.environ.copy(),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        start = time.monotonic()
+        samples = []
+        while proc.poll() is None and time.monotonic() - start < seconds:
+            rss = _rss_mib(proc.pid)
+            if rss is not None:
+                samples.append((time.monotonic() - start, rss))
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    played = None
+    progress = [line for line in err.splitlines() if 'messages published' in line]
+    if progress:
+        played = progress[-1].split('bag play: ')[1]
+    marks = ', '.join(f'{next(r for t, r in samples if t >= m):.0f} MiB at {m:.0f} s'
+                      for m in (2, 5, 10, 20) if samples and samples[-1][0] >= m)
+    peak = max((r for _, r in samples), default=float('nan'))
+    print(figure_line(f'bag play, one-hour bag, {seconds:g} s as fast as it publishes',
+                      peak, ' MiB peak RSS', None, ('< 150 MB', lambda v: v * 1.048576 < 150.0),
+                      load.mean(), f'{marks}; {played or "no progress line"}'), flush=True)
 
 
 def _write_sim_bag(path, trace):
@@ -171,6 +284,7 @@ def main():
     """Print the bag benchmarks."""
     replay_speed()
     record_throughput()
+    play_memory()
 
 
 if __name__ == '__main__':

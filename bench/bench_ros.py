@@ -1,6 +1,5 @@
 """
-ROS benchmarks: controller latency, loop jitter (quiet and under load), relay delay error, CPU
-share, lockstep speed of each runtime candidate.
+ROS benchmarks: latency, loop jitter (quiet, loaded), relay delay error, CPU, lockstep speed.
 
 Run with ``python -m bench ros`` (``make bench`` sets the ROS environment). Each figure comes
 from real node processes over Fast DDS on this machine and is printed next to its floor: the
@@ -17,7 +16,10 @@ topics, QoS, messages and executor, no work), with the ratio, the goal and the l
   timer callback) at 100 Hz, minus 10 ms, while it is fed sensors and a target at 100 Hz;
 * both again under a background load of ``LOAD_CORES`` (``BackgroundLoad``: busy loops in
   child processes that end by themselves after the measurement, so the bench's own load is
-  bounded in time; the machine's other load comes on top and is printed);
+  bounded in time; the machine's other load comes on top and is printed), and once more with
+  the node (and its floor, and the bench process itself) at SCHED_FIFO priority
+  ``RT_PRIORITY`` (what ``chrt -f 50`` or a launch prefix gives a node on a rig; only where
+  this process may raise a priority);
 * relay delay error: ``~/measured_delay`` minus ``deadtime`` (inside the relay) and the
   end-to-end error seen by the bench (two DDS hops and the bench's own executor included);
 * controller CPU share: utime + stime of the controller process over the jitter run;
@@ -67,20 +69,75 @@ def _env(**extra):
     return env
 
 
-def _start(name, env=None, **arguments):
+# SCHED_FIFO priority of the "real-time priority" figures (what `chrt -f 50` gives a node).
+RT_PRIORITY = 50
+
+
+def real_time_priority_allowed():
+    """Return True when this process may give a child SCHED_FIFO (root or CAP_SYS_NICE)."""
+    try:
+        pid = os.fork()
+    except OSError:
+        return False
+    if pid == 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+            os._exit(0)
+        except OSError:
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
+
+
+def _preexec(rt):
+    if not rt:
+        return None
+
+    def setup():
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+    return setup
+
+
+class OwnPriority:
+    """
+    Give every thread of this process SCHED_FIFO ``RT_PRIORITY`` for a while (a context).
+
+    The bench is the other end of every measurement (it publishes the sensors and takes the
+    command's arrival time), so under load it needs the priority as much as the node does.
+    """
+
+    def __enter__(self):
+        self.threads = [int(t) for t in os.listdir('/proc/self/task')]
+        for tid in self.threads:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+            except OSError:
+                pass
+        return self
+
+    def __exit__(self, *exc):
+        for tid in self.threads:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
+        return False
+
+
+def _start(name, env=None, rt=False, **arguments):
     entry = next(e for e in NODES if e.name == name)
     args = ros_arguments(entry, {k: str(v) for k, v in arguments.items() if k != 'extra'})
     for k, v in arguments.get('extra', {}).items():
         args += ['-p', f'{name}:{k}:={v}']
     return subprocess.Popen([sys.executable, '-m', entry.module] + args,
                             env=env or os.environ.copy(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, preexec_fn=_preexec(rt))
 
 
-def _start_echo(*flags):
+def _start_echo(*flags, rt=False):
     return subprocess.Popen([sys.executable, '-m', 'bench.bench_ros', 'echo', *flags],
                             env=os.environ.copy(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, cwd=ROOT)
+                            stderr=subprocess.DEVNULL, cwd=ROOT, preexec_fn=_preexec(rt))
 
 
 def _stop(proc):
@@ -269,19 +326,24 @@ def _jitter(executor, io, proc, times):
     return percentiles(np.abs(np.diff(t) - PERIOD) * 1e3), cpu
 
 
-def bench_controller(executor, io, label=''):
-    """Print latency, jitter and CPU figures of the controller node beside the bare echo."""
+def bench_controller(executor, io, label='', rt=False):
+    """
+    Print latency, jitter and CPU figures of the controller node beside the bare echo.
+
+    ``rt``: the node and the echo run with SCHED_FIFO priority ``RT_PRIORITY``.
+    """
     out = {}
     load = LoadWatch()
-    out['latency_ms'] = _latency(executor, io, _start('controller', extra={'lockstep': 'true'}))
-    out['latency_floor_echo_ms'] = _latency(executor, io, _start_echo('--events'))
+    out['latency_ms'] = _latency(executor, io, _start('controller', rt=rt,
+                                                      extra={'lockstep': 'true'}))
+    out['latency_floor_echo_ms'] = _latency(executor, io, _start_echo('--events', rt=rt))
     print(figure_line(f'sensor-to-command latency{label}', out['latency_ms'], ' ms',
                       out['latency_floor_echo_ms'], GOAL_LATENCY, load.mean()), flush=True)
     load = LoadWatch()
     out['jitter_ms'], out['controller_cpu_share'] = _jitter(
-        executor, io, _start('controller'), io.states)
+        executor, io, _start('controller', rt=rt), io.states)
     out['jitter_floor_echo_ms'], out['echo_cpu_share'] = _jitter(
-        executor, io, _start_echo('--timer'), io.ticks)
+        executor, io, _start_echo('--timer', rt=rt), io.ticks)
     load = load.mean()
     print(figure_line(f'loop period error at 100 Hz{label}', out['jitter_ms'], ' ms',
                       out['jitter_floor_echo_ms'], GOAL_JITTER, load), flush=True)
@@ -642,8 +704,16 @@ def main():
     results = {}
     try:
         results['quiet'] = bench_controller(executor, io)
-        with BackgroundLoad(LOAD_CORES, seconds=4 * (RUN_SECONDS + WARM_UP_SECONDS) + 20.0):
+        seconds = 4 * (RUN_SECONDS + WARM_UP_SECONDS) + 20.0
+        with BackgroundLoad(LOAD_CORES, seconds=seconds):
             results['loaded'] = bench_controller(executor, io, f' (+{LOAD_CORES:g} cores load)')
+        if real_time_priority_allowed():
+            with BackgroundLoad(LOAD_CORES, seconds=seconds), OwnPriority():
+                results['loaded_rt'] = bench_controller(
+                    executor, io, f' (+{LOAD_CORES:g} cores load, SCHED_FIFO {RT_PRIORITY})',
+                    rt=True)
+        else:
+            print('  (no SCHED_FIFO figures: this process may not raise a priority)')
         results.update(bench_relay(executor, io))
     finally:
         executor.remove_node(io.node)

@@ -101,8 +101,10 @@ TOPICS = (
     Topic('~/measured_delay', '/deadtime_relay/measured_delay', 'std_msgs/msg/Float64', 'state',
           'deadtime_relay', (), 'release time - reception time of the newest command of each '
           'release, s'),
-    Topic('/clock', '/clock', 'rosgraph_msgs/msg/Clock', 'clock', 'plant',
-          ('controller', 'deadtime_relay'), 'lockstep only: simulated time', record=False),
+    Topic('/clock', '/clock', 'rosgraph_msgs/msg/Clock', 'clock', 'plant', (),
+          'lockstep only: simulated time, for recorders and tools (`bag record --use-sim-time`);'
+          ' the lockstep controller takes its time from the sensor stamps and the relay needs '
+          'none, so neither subscribes', record=False),
     Topic('/diagnostics', '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', 'diagnostics',
           'all', (), 'at `diagnostics_period` and on every state change'),
 )

@@ -461,7 +461,7 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             startup_timeout, progress, record, single_process):
     import rclpy
     from hydro_force_control.ros.nodes.common import (add_to_executor, executor_kind,
-                                                      make_executor)
+                                                      freeze_startup_objects, make_executor)
     from rclpy.context import Context
     extra = None
     if scenario is not None:
@@ -485,6 +485,7 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             nodes = create_nodes(context, arguments, extra)
             for node in nodes.values():
                 add_to_executor(executor, kind, node)
+            freeze_startup_objects()     # as a node process does (common.py)
     except BaseException:
         if bag is not None:
             stop_nodes({'bag_record': bag})
@@ -557,6 +558,9 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
         executor.remove_node(recorder.node)
         recorder.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
+        if nodes:
+            import gc
+            gc.unfreeze()       # this process goes on (a caller of run()): collect as before
         rclpy.try_shutdown(context=context)
         recorder.close()
     trace = build_trace(recorder.states.rows(), recorder.truths.rows(), period, lockstep, t0,

@@ -143,8 +143,8 @@ def _mode(path):
 def test_bags_and_command_outputs_get_the_modes_of_the_umask(tmp_path, umask_002):
     path = _chatter_bag(tmp_path / 'written', 10)
     assert _mode(path) == 0o775
-    assert {p.name: _mode(p) for p in path.iterdir()} == {'written.mcap': 0o664,
-                                                         'metadata.yaml': 0o664}
+    modes = {p.name: _mode(p) for p in path.iterdir()}
+    assert modes == {'written.mcap': 0o664, 'metadata.yaml': 0o664}
     sim = write_bag(tmp_path / 'sim', simulate(short_scenario(duration=1.0)))
     out = tmp_path / 'replayed'
     assert bag.main(['replay', str(sim), '--out', str(out)]) == 0

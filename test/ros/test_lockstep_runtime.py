@@ -227,3 +227,15 @@ def test_bringup_single_process_command_prints_the_run(tmp_path):
     summary = json.loads(result.stdout)
     assert summary['samples'] == 200 and summary['exit_codes'] == {
         'controller': 0, 'deadtime_relay': 0, 'plant': 0}
+
+
+def test_freezing_the_start_up_objects_leaves_a_full_collection_little_to_scan():
+    import gc
+    keep = [[i] for i in range(20000)]
+    try:
+        frozen = common.freeze_startup_objects()
+        assert frozen >= len(keep)
+        # What a full collection scans now: only what was made after the freeze.
+        assert len(gc.get_objects(generation=2)) < len(keep)
+    finally:
+        gc.unfreeze()

@@ -8,6 +8,7 @@ accepted changes to the node to apply at its next cycle boundary.
 """
 
 import difflib
+import gc
 import math
 import os
 import sys
@@ -448,6 +449,21 @@ def use_system_clock(node):
     node._time_source.ros_time_is_active = False
 
 
+def freeze_startup_objects():
+    """
+    Move every object alive now out of the garbage collector's sight; return how many.
+
+    Called once a node is built: the modules, the node and its messages live as long as the
+    process, and a full collection that scans them (60000 objects in a controller process)
+    pauses the loop for 20-90 ms measured here, which the control period and the latency
+    budget cannot absorb. Afterwards a full collection scans only what the run allocated
+    (``gc.freeze``; collections of the young generations are unaffected).
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def _drop_clock_subscription(node):
     source = node._time_source
     if source._clock_sub is not None:
@@ -509,6 +525,7 @@ def _run(node_class, argv, exe, name):
             kind = executor_kind(getattr(node, 'lockstep', False))
             executor = make_executor(kind)
             add_to_executor(executor, kind, node)
+            freeze_startup_objects()
             # Wakes the executor so that the loop sees a stop request (the handler cannot
             # interrupt the wait); steady, so a stalled /clock does not stop it.
             node.create_timer(STOP_POLL_PERIOD, _no_op,
