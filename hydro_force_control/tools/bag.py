@@ -99,6 +99,8 @@ def main(argv=None):
         print(f'bag {args.command}: error: {e.name or e} is not installed; the bag tools need '
               f'rosbags and mcap ({INSTALL_HINT})', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 0    # stopped before it began: nothing written, nothing to clean up
     try:
         if args.command == 'record':
             counts = record(args.output, args.topics, args.all, args.duration,

@@ -230,16 +230,25 @@ def test_recorder_stops_cleanly_and_a_killed_recorders_bag_is_reindexed(ros, tmp
         assert c.digest == installed_json_hash('std_msgs/msg/Float64')
 
 
+def _wait_recording(path, proc, timeout=30.0):
+    # The recorder has begun once its mcap file exists (its imports can take seconds on a
+    # loaded machine; a signal before that ends it with nothing to write).
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None and not list(path.glob('*.mcap')):
+        time.sleep(0.05)
+    time.sleep(0.2)
+
+
 def test_sigint_ends_a_recording_with_metadata(tmp_path):
     path = tmp_path / 'sigint'
     rec = _bag_cmd('record', '-o', str(path), '--params-node', '')
-    time.sleep(2.0)
+    _wait_recording(path, rec)
     rec.send_signal(signal.SIGINT)
     code, out, err = _finish(rec)
     assert code == 0 and 'Traceback' not in err, err
     assert (Path(path) / 'metadata.yaml').is_file()
     rec = _bag_cmd('record', '-o', str(tmp_path / 'sigterm'), '--params-node', '')
-    time.sleep(2.0)
+    _wait_recording(tmp_path / 'sigterm', rec)
     rec.send_signal(signal.SIGTERM)
     code, out, err = _finish(rec)
     assert code == 0 and 'Traceback' not in err, err
