@@ -7,6 +7,11 @@
 controllers:
   - {label: 'paper (36)', algorithm: paper, controller: {stabilizer_enabled: true}}
   - {label: 'paper (13)', algorithm: paper, controller: {stabilizer_enabled: false}}
+  # Beyond the paper (docs/first-contact.md): the first-contact guard and online K^_r, T^_d.
+  - label: 'paper (36) + guard + estimation'
+    algorithm: paper
+    controller: {stabilizer_enabled: true, first_contact_guard: true, estimate_stiffness: true,
+                 estimate_deadtime: true}
   - {label: 'proxy large B_x', algorithm: proxy_large_bx}
   - {label: 'smith', algorithm: smith}
   - {label: 'admittance', algorithm: admittance}

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 from hydro_force_control.algorithms import ALGORITHMS, make_controller
 from hydro_force_control.controller import BRANCH_CODES, ControllerParams, INITIAL_STATE
+from hydro_force_control.estimation import Estimation
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.sensing import (absolute_to_gauge, ATMOSPHERIC_PRESSURE,
                                          force_from_pressures, VelocityEstimator)
@@ -29,8 +30,12 @@ from hydro_force_control.supervisor import clamp, SENSOR_STREAMS, Supervisor
 #: (std_msgs/Float64MultiArray, this order), bag replay's columns and the offline trace.
 #: ``branch``: :data:`~hydro_force_control.controller.BRANCH_CODES`; ``active``/``armed``: 0/1;
 #: ``position``: the encoder position (m) the cycle used.
+#: ``stiffness_estimate`` (N/m) and ``deadtime_estimate`` (s): the ``K^_r`` and ``T^_d`` the
+#: cycle used (the configured values unless estimated online; NaN for an algorithm without).
+#: New fields go at the end: bag replay reads old bags, which lack them, as NaN.
 STATE_FIELDS = ('t', 'f_d', 'f', 'u', 'v', 'v_x_raw', 'v_x', 'V_RE', 'V_D', 'branch',
-                'bound_min', 'bound_max', 'limited', 'active', 'armed', 'position')
+                'bound_min', 'bound_max', 'limited', 'active', 'armed', 'position',
+                'stiffness_estimate', 'deadtime_estimate')
 
 #: Name of the cylinder's joint in ``sensor_msgs/JointState`` (the plant publishes it).
 JOINT_NAME = 'cylinder'
@@ -106,7 +111,8 @@ class Cycle(NamedTuple):
 
     ``state`` is the algorithm's ``ControllerState`` (the idle state when inactive);
     ``reason`` why the valve is closed ('' when active); ``fault`` the error of a cycle that
-    failed (the valve is then closed too).
+    failed (the valve is then closed too); ``stiffness_estimate`` (N/m) and
+    ``deadtime_estimate`` (s) the ``K^_r`` and ``T^_d`` the cycle used.
     """
 
     t: float
@@ -121,13 +127,16 @@ class Cycle(NamedTuple):
     reason: str
     fault: str
     stale: tuple = ()
+    stiffness_estimate: float = math.nan
+    deadtime_estimate: float = math.nan
 
     def row(self):
         """Return the record in :data:`STATE_FIELDS` order (floats)."""
         s = self.state
         return (self.t, self.f_d, self.f, self.u, self.v, s.v_x_raw, s.v_x, s.V_RE, s.V_D,
                 BRANCH_CODES.get(s.branch, 0.0), s.bound_min, s.bound_max, float(s.limited),
-                1.0 if self.active else 0.0, 1.0 if self.armed else 0.0, self.position)
+                1.0 if self.active else 0.0, 1.0 if self.armed else 0.0, self.position,
+                self.stiffness_estimate, self.deadtime_estimate)
 
 
 class ControlLoop:
@@ -150,9 +159,11 @@ class ControlLoop:
         self.model = QuasiStaticModel(self.actuator)
         self.options = dict(options or {})
         params = controller if controller is not None else ControllerParams()
+        check_extensions(self.settings.algorithm, params)
         self.algorithm = make_controller(self.settings.algorithm, params, self.model,
                                          self.options)
         self.controller_params = params
+        self.estimation = Estimation(params) if params.estimates else None
         self._uses_position = bool(getattr(self.algorithm, 'uses_position', False))
         self.velocity = VelocityEstimator(params.period)
         self.supervisor = Supervisor(self.settings.sensor_timeout,
@@ -194,6 +205,10 @@ class ControlLoop:
             if hasattr(self.algorithm, 'model'):
                 self.algorithm.model = self.model
         if controller is not None and controller != self.controller_params:
+            check_extensions(self.settings.algorithm, controller)
+            if _estimation_changed(self.controller_params, controller):
+                # A new prior or estimator setting: the estimates start over from it.
+                self.estimation = Estimation(controller) if controller.estimates else None
             if hasattr(self.algorithm, 'set_params'):
                 self.algorithm.set_params(controller)
             else:
@@ -387,9 +402,42 @@ class ControlLoop:
                 self.counts['saturated'] += abs(u) >= 1.0
                 self.counts['limited'] += state.limited != 0
         self.counts['cycles'] += 1
+        algorithm = self.algorithm
+        k_used = getattr(algorithm, 'stiffness', math.nan)
+        td_used = getattr(algorithm, 'deadtime', math.nan)
+        est = self.estimation
+        if est is not None:
+            # This cycle's data refine the estimates the next cycle uses.
+            est.update(f, position, v, state.v_x, active and not fault)
+            algorithm.set_estimates(est.stiffness, est.deadtime, est.velocity_ratio)
         self.last = Cycle(now, f_d, f, u, v, position, state, active and not fault,
-                          self.supervisor.armed, reason if not fault else fault, fault, stale)
+                          self.supervisor.armed, reason if not fault else fault, fault, stale,
+                          k_used, td_used)
         return self.last
+
+
+def check_extensions(algorithm, params):
+    """
+    Raise ``ValueError`` when ``params`` switch on an extension ``algorithm`` does not have.
+
+    The first-contact guard and the online estimates extend the paper's law ('paper'); a
+    baseline would silently ignore them.
+    """
+    if algorithm != 'paper':
+        on = [name for name in ('first_contact_guard', 'estimate_stiffness',
+                                'estimate_deadtime') if getattr(params, name)]
+        if on:
+            raise ValueError(f"{', '.join(on)} extend(s) algorithm 'paper' only, got "
+                             f'algorithm {algorithm!r}')
+
+
+_ESTIMATION_FIELDS = ('estimate_stiffness', 'estimate_deadtime', 'estimated_stiffness',
+                      'estimated_deadtime', 'estimate_range', 'estimate_time_constant',
+                      'contact_force_threshold', 'force_deadband', 'period')
+
+
+def _estimation_changed(old, new):
+    return any(getattr(old, n) != getattr(new, n) for n in _ESTIMATION_FIELDS)
 
 
 def _is_number(x):

@@ -117,7 +117,8 @@ class Recording:
         """
         Return the ``~/state`` rows as ``{field: array}`` (``control_loop.STATE_FIELDS``).
 
-        Bags of older versions lack the trailing ``position`` column: it reads as NaN.
+        Bags of older versions lack the trailing columns (``position``, the estimates): they
+        read as NaN.
         """
         self.require(STATE_TOPIC)
         values = self.series[STATE_TOPIC].values
@@ -151,7 +152,9 @@ def recording_trace(recording):
     t_state = recording.series[STATE_TOPIC].t_ns
     cols = {'t': st['t'] - st['t'][0] if n else st['t'], 'f_d': st['f_d'], 'f': st['f'],
             'v_est': st['v'], 'u_cmd': st['u'], 'v_x_raw': st['v_x_raw'], 'v_x': st['v_x'],
-            'V_RE': st['V_RE'], 'V_D': st['V_D'], 'limited': st['limited']}
+            'V_RE': st['V_RE'], 'V_D': st['V_D'], 'limited': st['limited'],
+            'stiffness_estimate': st['stiffness_estimate'],
+            'deadtime_estimate': st['deadtime_estimate']}
     truth_cols = {'p_h': 'head_pressure', 'p_r': 'rod_pressure', 'position': 'position',
                   'velocity': 'velocity', 'hydraulic_force': 'hydraulic_force',
                   'contact_force': 'contact_force', 'in_contact': 'in_contact',

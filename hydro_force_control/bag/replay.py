@@ -65,13 +65,17 @@ def replay_config(values):
 
 # --------------------------------------------------------------------------- replay
 REPLAY_FIELDS = ('t', 'f_d', 'f', 'v', 'active', 'u_recorded', 'u', 'v_x_raw', 'v_x', 'V_RE',
-                 'V_D', 'branch', 'bound_min', 'bound_max', 'limited')
+                 'V_D', 'branch', 'bound_min', 'bound_max', 'limited', 'stiffness_estimate',
+                 'deadtime_estimate')
 
 
 @dataclass
 class ReplayResult:
     """
     Per cycle: inputs, recorded and recomputed commands and the controller state (SI units).
+
+    ``stiffness_estimate`` and ``deadtime_estimate`` are the recomputed ``K^_r`` (N/m) and
+    ``T^_d`` (s) of each cycle (online estimates when the configuration estimates them).
 
     ``mode`` is ``'state'`` (inputs from the recorded ``~/state``: exact) or ``'sensors'`` (from
     the raw sensor topics: approximate). ``u_recorded`` is NaN where nothing was recorded.
@@ -115,7 +119,7 @@ def _row(cycle, u_recorded):
     s = c.state
     return (c.t, c.f_d, c.f, c.v, 1.0 if c.active else 0.0, u_recorded, c.u, s.v_x_raw, s.v_x,
             s.V_RE, s.V_D, BRANCH_CODES.get(s.branch, 0.0), s.bound_min, s.bound_max,
-            float(s.limited))
+            float(s.limited), c.stiffness_estimate, c.deadtime_estimate)
 
 
 def _result(mode, rows):
@@ -249,7 +253,7 @@ def _replay_lockstep_sensors(recording, config, state):
         found = by_stamp.get(int(round(t * 1e9)), {})
         if len(found) < len(SENSOR_TOPICS):
             rows.append((t, state['f_d'][k], nan, nan, 0.0, state['u'][k], nan, 0.0, 0.0, 0.0,
-                         0.0, 0.0, -math.inf, math.inf, 0.0))
+                         0.0, 0.0, -math.inf, math.inf, 0.0, nan, nan))
             continue
         if target is not None:
             while j < len(target) and target.t_ns[j] <= ticks[k]:

@@ -18,7 +18,7 @@ import math
 from typing import NamedTuple
 
 from hydro_force_control.algorithms import ALGORITHMS
-from hydro_force_control.control_loop import ControlLoop, LoopSettings
+from hydro_force_control.control_loop import check_extensions, ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
 from hydro_force_control.text import markdown_table
@@ -221,6 +221,7 @@ def build_controller_config(values):
         actuator=dataclass_from_values(ActuatorParams(), values, 'actuator.'),
         loop=loop, options=options, wiring={k: values[k] for k in _CONTROLLER_WIRING_NAMES})
     loop.check_against(cfg.actuator)
+    check_extensions(loop.algorithm, cfg.controller)
     return cfg
 
 

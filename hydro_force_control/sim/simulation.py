@@ -33,7 +33,8 @@ import numpy as np
 # Per-sample records of a run, in the order the columns appear in CSV files.
 TRACE_FIELDS = ('t', 'f_d', 'f', 'v_est', 'u_cmd', 'u_applied', 'v_x_raw', 'v_x', 'V_RE', 'V_D',
                 'limited', 'p_h', 'p_r', 'position', 'velocity', 'hydraulic_force',
-                'contact_force', 'in_contact', 'at_relief', 'active')
+                'contact_force', 'in_contact', 'at_relief', 'active', 'stiffness_estimate',
+                'deadtime_estimate')
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,9 @@ class Trace:
     ``f``, ``p_h``, ``p_r``, ``position`` and ``v_est`` are what the controller saw (sensors);
     ``velocity``, ``hydraulic_force``, ``contact_force``, ``in_contact`` and ``at_relief`` are the
     plant's ground truth. ``active`` is True once the controller runs; ``limited`` is the
-    stabilizer's projection (-1/0/+1).
+    stabilizer's projection (-1/0/+1). ``stiffness_estimate`` (N/m) and ``deadtime_estimate``
+    (s) are the ``K^_r`` and ``T^_d`` each cycle used (configured or estimated online; NaN for
+    an algorithm without them).
     """
 
     t: np.ndarray
@@ -67,6 +70,8 @@ class Trace:
     in_contact: np.ndarray
     at_relief: np.ndarray
     active: np.ndarray
+    stiffness_estimate: np.ndarray
+    deadtime_estimate: np.ndarray
 
     def __len__(self):
         """Return the number of samples."""
@@ -80,11 +85,14 @@ class Trace:
 
     @classmethod
     def from_csv(cls, path):
-        """Read a trace written by :meth:`to_csv`."""
+        """Read a trace written by :meth:`to_csv` (columns older files lack read as NaN)."""
         data = np.genfromtxt(path, delimiter=',', names=True)
         arrays = {}
         for name in TRACE_FIELDS:
-            column = np.asarray(data[name], dtype=float)
+            if name in data.dtype.names:
+                column = np.asarray(data[name], dtype=float)
+            else:
+                column = np.full(data.shape, np.nan)
             if name in ('in_contact', 'at_relief', 'active'):
                 column = column.astype(bool)
             elif name == 'limited':
@@ -133,7 +141,8 @@ def simulate(scenario, progress=None):
         rows[k] = (t, cycle.f_d, cycle.f, cycle.v, u_cmd, u_applied, s.v_x_raw, s.v_x, s.V_RE,
                    s.V_D, s.limited, meas.head_pressure, meas.rod_pressure, meas.position,
                    truth.velocity, truth.hydraulic_force, truth.contact_force,
-                   truth.in_contact, truth.at_relief, k >= start_k)
+                   truth.in_contact, truth.at_relief, k >= start_k, cycle.stiffness_estimate,
+                   cycle.deadtime_estimate)
         plant.advance(u_applied, T)
         if progress is not None and (k + 1) % 500 == 0:
             progress(k + 1, n)

@@ -218,7 +218,7 @@ def build_trace(states, truths, period, lockstep, t0=0.0):
                      s[si['limited']], tr[ti['head_pressure']], tr[ti['rod_pressure']],
                      tr[ti['position']], tr[ti['velocity']], tr[ti['hydraulic_force']],
                      tr[ti['contact_force']], tr[ti['in_contact']], tr[ti['at_relief']],
-                     s[si['active']]))
+                     s[si['active']], s[si['stiffness_estimate']], s[si['deadtime_estimate']]))
     names = [f.name for f in fields(Trace)]
     data = np.array(rows, dtype=float).reshape(-1, len(names))
     arrays = {n: data[:, i] for i, n in enumerate(names)}
