@@ -239,7 +239,8 @@ class ForceController:
         """
         Use estimates of ``K^_r``, ``T^_d`` and the guard's rho from the next cycle on.
 
-        ``stiffness`` in N/m, ``deadtime`` in s, ``velocity_ratio`` (1); ``None`` keeps a value. The caller (the control loop's estimators) keeps them within
+        ``stiffness`` in N/m, ``deadtime`` in s, ``velocity_ratio`` (1); ``None`` keeps a value.
+        The caller (the control loop's estimators) keeps them within
         :meth:`ControllerParams.estimate_bounds` and changes them gradually; non-finite or
         non-positive values raise ``ValueError`` and change nothing.
         """

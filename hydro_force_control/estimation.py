@@ -187,11 +187,11 @@ class DeadtimeEstimator:
         self._n = n
         self._j = 0
         self._x = np.zeros(2 * n)
-        # S_xx(d) = sum_i lam^(k-i) x_(i-d)^2 = lam^d P_(k-d), P_k = sum_i lam^(k-i) x_i^2:
-        # one scalar per cycle instead of one array.
+        # S_xx(d) = sum_i lam^(k-i) x_(i-d)^2 = P_(k-d) with P_k = sum_j lam^(k-j) x_j^2: one
+        # scalar per cycle instead of one array (all sums decay every cycle; a cycle without
+        # a measurement adds to none but P, a small excess that only follows a stale period).
         self._p = np.zeros(2 * n)
         self._p_now = 0.0
-        self._decay = lam ** np.arange(d0, n, dtype=float)
         self._sxy = np.zeros(n - d0)
         self._tmp = np.zeros(n - d0)
         self._syy = 0.0
@@ -215,23 +215,22 @@ class DeadtimeEstimator:
         lam = self._lam
         self._p_now = lam * self._p_now + x * x
         self._p[j] = self._p[j + n] = self._p_now
+        self._sxy *= lam
+        self._syy *= lam
         if not measured:
             return math.nan
-        lagged = self._x[j + self._d0:j + n]
-        np.multiply(lagged, y, out=self._tmp)
-        self._sxy *= lam
+        np.multiply(self._x[j + self._d0:j + n], y, out=self._tmp)
         self._sxy += self._tmp
-        self._syy = lam * self._syy + y * y
+        self._syy += y * y
         self._count += 1
         if self._count % self.EVALUATE_EVERY or not self._syy > 0.0:
             return math.nan
         return self._evaluate(j)
 
     def _evaluate(self, j):
-        sxx = self._decay * self._p[j + self._d0:j + self._n]
-        np.maximum(sxx, 1e-300, out=sxx)
+        sxx = np.maximum(self._p[j + self._d0:j + self._n], 1e-300)
         sxy = self._sxy
-        explained = sxy * sxy / (sxx * self._syy)
+        explained = np.minimum(sxy * sxy / (sxx * self._syy), 1.0)
         k = int(np.argmax(explained))
         best = float(explained[k])
         self.explained = best
