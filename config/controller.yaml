@@ -14,6 +14,14 @@ controller:
     velocity_creep_min: -0.0001
     velocity_creep_max: 0.0005
     velocity_bound_max: 0.02
+    # Beyond the paper (docs/first-contact.md), all off: eq. (36) exactly.
+    first_contact_guard: false
+    force_deadband: 10.0
+    estimate_stiffness: false
+    estimate_deadtime: false
+    contact_force_threshold: 60.0
+    estimate_range: 5.0
+    estimate_time_constant: 0.3
     actuator.Q: 0.000417
     actuator.A_h: 0.000804
     actuator.A_r: 0.00055

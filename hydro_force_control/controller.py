@@ -17,11 +17,12 @@ Extensions beyond the paper (all off by default; with them off the law is eq. 36
   same window as 36a) the force after the deadtime is at most ``f + K^_r D`` (rod in contact),
   so the proxy velocity is bounded above by::
 
-      g = max(0, min(((f_d - f) / K^_r - D) / T, max(f_d - f, 0) / (K^_r T^_d)))
+      g = max(0, min(((f_d - f) / K^_r - D) / T, max(f_d - f, 0) / (K^_r (T^_d + T))))
 
   The first term keeps the predicted force ``f + K^_r (D + T v_x)`` at or below ``f_d``; the
-  second spreads that budget evenly over the deadtime (before contact it is the approach speed
-  ``f_d / (K^_r T^_d)``, the fastest at which an impact anywhere ends at ``f_d``). The sign of
+  second spreads that budget evenly over the commands in flight (before contact it is the
+  approach speed ``f_d / (K^_r (T^_d + T))``, the fastest at which an impact anywhere ends at
+  ``f_d``). The sign of
   ``f`` in the branch test (36c) gets a hysteresis of ``force_deadband``, so sensor noise at
   ``f ~ 0`` cannot throw the approach into the retreat branch. Derivation:
   ``docs/first-contact.md``.
@@ -340,16 +341,16 @@ class ForceController:
         """
         Return the first-contact guard's upper bound ``g`` on ``v_x`` (m/s), ``>= 0``.
 
-        ``g = max(0, min(((f_d - f)/K - D)/T, max(f_d - f, 0)/(K T^_d)))``, ``K = K^_r rho``
+        ``g = max(0, min(((f_d - f)/K - D)/T, max(f_d - f, 0)/(K (T^_d + T))))``,
+        ``K = K^_r rho``
         (module doc; rho = 1 unless the deadtime estimator measured it).
         """
         T = self._params.period
         k = self._stiffness * self._rho
         budget = ((f_d - f) / k - self.displacement_in_flight()) / T
-        td = self._deadtime
-        if td > 0.0:
-            budget = min(budget, max(f_d - f, 0.0) / (k * td))
-        return max(budget, 0.0)
+        # The n = T^_d / T commands in flight and this one share the budget evenly.
+        rate = max(f_d - f, 0.0) / (k * (self._deadtime + T))
+        return max(min(budget, rate), 0.0)
 
     # ------------------------------------------------------------------ the control law
     def step(self, f, f_d, v):

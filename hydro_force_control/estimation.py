@@ -16,8 +16,8 @@ Stiffness (:class:`StiffnessEstimator`)
     of ``STIFFNESS_MEMORY`` is recursive least squares with forgetting, computed from centred
     moments so that it cannot wind up. Force and position are sampled together, so the
     regression is aligned by construction. A new slope is accepted only while the window holds
-    a force spread of ``2 force_deadband`` (ten noise standard deviations): at rest in contact
-    the data carry no slope and the estimate holds.
+    a force spread (standard deviation) of ``force_deadband`` (five noise standard
+    deviations): at rest in contact the data carry no slope and the estimate holds.
 
 Deadtime (:class:`DeadtimeEstimator`)
     The rod velocity answers the commanded proxy velocity one deadtime later:
@@ -110,12 +110,11 @@ class StiffnessEstimator:
     the number of contact samples used.
     """
 
-    def __init__(self, period, threshold, min_force_std, memory=STIFFNESS_MEMORY, lo=0.0,
-                 hi=math.inf, smoothing=VELOCITY_SMOOTHING):
+    def __init__(self, period, threshold, min_force_std, memory=STIFFNESS_MEMORY,
+                 smoothing=VELOCITY_SMOOTHING):
         self._v_avg = MovingAverage(round(smoothing / period))
         self.threshold = float(threshold)
         self.min_force_std = float(min_force_std)
-        self.lo, self.hi = lo, hi
         self._lam = math.exp(-period / memory)
         self.raw = math.nan
         self.samples = 0
@@ -155,7 +154,7 @@ class StiffnessEstimator:
             k = (cpf * cvv - cvf * cpv) / det
         else:
             k = cpf / cpp
-        if not (math.isfinite(k) and self.lo <= k <= self.hi):
+        if not (math.isfinite(k) and k > 0.0):
             return math.nan
         self.raw = k
         return k
@@ -266,7 +265,7 @@ class Estimation:
         if params.estimate_stiffness:
             lo, hi = params.estimate_bounds('stiffness')
             self._k_est = StiffnessEstimator(T, params.contact_force_threshold,
-                                             2.0 * params.force_deadband, lo=lo, hi=hi)
+                                             params.force_deadband)
             self._k = LogFilter(params.estimated_stiffness, lo, hi, T, tau)
         if params.estimate_deadtime:
             lo, hi = params.estimate_bounds('deadtime')

@@ -3,7 +3,8 @@
 
 ``python -m hydro_force_control.tools.experiments all --out DIR`` (console script
 ``experiments``) writes one plot per experiment, the metrics tables and ``report.md``;
-``experiments compare ...`` runs the controller comparison (``study.compare``).
+``experiments compare ...`` runs the controller comparison (``study.compare``);
+``experiments first-contact ...`` the first-contact study (``study.first_contact``).
 """
 
 import argparse
@@ -13,7 +14,7 @@ import sys
 import time
 
 from hydro_force_control.sim.plant import PRESETS
-from hydro_force_control.study import compare
+from hydro_force_control.study import compare, first_contact
 from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
                                                    load_experiment, metrics_table, plot_experiment,
                                                    run_experiment, with_plant_preset, write_report)
@@ -25,6 +26,8 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ['compare']:
         return compare.main(argv[1:])
+    if argv[:1] == ['first-contact']:
+        return first_contact.main(argv[1:])
     parser = argparse.ArgumentParser(
         prog='experiments', description='Run the paper experiments E0-E5 in simulation.')
     parser.add_argument('ids', nargs='*', default=['all'],
