@@ -21,7 +21,7 @@ controller:
     estimate_deadtime: false
     contact_force_threshold: 60.0
     estimate_range: 5.0
-    estimate_time_constant: 0.3
+    estimate_time_constant: 0.2
     actuator.Q: 0.000417
     actuator.A_h: 0.000804
     actuator.A_r: 0.00055

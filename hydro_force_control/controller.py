@@ -106,7 +106,7 @@ class ControllerParams:
                                            'motion needs)', 'N', hi=1.0e6)
     estimate_range: float = param(5.0, 'Estimates stay within [configured / r, configured * r]',
                                   '1', lo=1.0, hi=100.0, lo_open=False)
-    estimate_time_constant: float = param(0.3, 'Time constant with which an estimate follows '
+    estimate_time_constant: float = param(0.2, 'Time constant with which an estimate follows '
                                           'its estimator (smooth changes, no jump in u)', 's',
                                           hi=100.0)
 

@@ -16,8 +16,9 @@ Stiffness (:class:`StiffnessEstimator`)
     of ``STIFFNESS_MEMORY`` is recursive least squares with forgetting, computed from centred
     moments so that it cannot wind up. Force and position are sampled together, so the
     regression is aligned by construction. A new slope is accepted only while the window holds
-    a force spread (standard deviation) of ``force_deadband`` (five noise standard
-    deviations): at rest in contact the data carry no slope and the estimate holds.
+    a force spread (standard deviation) of at least half the ``force_deadband`` and the fit
+    explains ``MIN_FIT`` of it: at rest in contact noise and encoder quantisation dominate the
+    data, carry no slope (they would bias it low) and the estimate holds.
 
 Deadtime (:class:`DeadtimeEstimator`)
     The rod velocity answers the commanded proxy velocity one deadtime later:
@@ -44,6 +45,8 @@ import numpy as np
 
 #: Memory (time constant, s) of the stiffness regression's exponential forgetting.
 STIFFNESS_MEMORY = 1.0
+#: A stiffness is accepted when the fit explains at least this share of the force variance.
+MIN_FIT = 0.9
 #: Memory (time constant, s) of the delay correlation's exponential forgetting.
 DEADTIME_MEMORY = 4.0
 #: Moving-average length (s) applied to both commanded and measured velocity for the delay fit.
@@ -152,9 +155,13 @@ class StiffnessEstimator:
         det = cpp * cvv - cpv * cpv
         if cvv > 0.0 and det > 1e-6 * cpp * cvv:
             k = (cpf * cvv - cvf * cpv) / det
+            c = (cvf * cpp - cpf * cpv) / det
         else:
-            k = cpf / cpp
-        if not (math.isfinite(k) and k > 0.0):
+            k, c = cpf / cpp, 0.0
+        # The fit must explain the force's variation: at rest in contact noise and encoder
+        # quantisation dominate and bias the slope low.
+        explained = (k * cpf + c * cvf) / cff
+        if not (math.isfinite(k) and k > 0.0 and explained >= MIN_FIT):
             return math.nan
         self.raw = k
         return k
@@ -265,7 +272,7 @@ class Estimation:
         if params.estimate_stiffness:
             lo, hi = params.estimate_bounds('stiffness')
             self._k_est = StiffnessEstimator(T, params.contact_force_threshold,
-                                             params.force_deadband)
+                                             0.5 * params.force_deadband)
             self._k = LogFilter(params.estimated_stiffness, lo, hi, T, tau)
         if params.estimate_deadtime:
             lo, hi = params.estimate_bounds('deadtime')

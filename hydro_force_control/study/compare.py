@@ -247,6 +247,34 @@ def _runs_of(results, cid):
             if (case.group, case.case, case.ratio) == cid]
 
 
+#: "Within 5 % of the best": a run's score value at most this much above the best's (and no
+#: more contact losses than the best: the score's first key).
+NEAR_BEST = 0.05
+
+
+def near_best(winners, label):
+    """
+    Return ``(count, misses)``: in how many cases of ``winners`` ``label`` is near the best.
+
+    ``winners`` is :func:`verdict`'s list of ``(case id, ranked runs)``. Near: the same first
+    score key as the best (contact losses or not) and a value at most :data:`NEAR_BEST` above
+    the best's. ``misses`` names the other cases with both values.
+    """
+    count, misses = 0, []
+    for cid, ranked in winners:
+        chirp = cid[0] == 'E5b'
+        best = score(ranked[0][1].metrics, chirp)
+        mine = next((score(r.metrics, chirp) for c, r in ranked if c.controller == label), None)
+        if mine is None:
+            continue
+        if mine[0] == best[0] and mine[1] <= best[1] * (1.0 + NEAR_BEST):
+            count += 1
+        else:
+            misses.append(f'{_case_name(cid)}: {mine[1]:.1f} N against '
+                          f'`{ranked[0][0].controller}` {best[1]:.1f} N')
+    return count, misses
+
+
 def verdict(results):
     """
     Return the per-case winners and the markdown lines of the verdict.
@@ -271,11 +299,17 @@ def verdict(results):
         value = m['tracking_rms'] if chirp else m.get('steady_rms_max', math.nan)
         return f"{score_name[chirp]} {value:.1f} N, {m['contact_losses']} contact losses"
 
-    wins = [f'{_case_name(cid)} ({fmt(cid, ranked[0][1])}; best baseline '
+    wins = [f'{_case_name(cid)} ({fmt(cid, ranked[0][1])}; runner-up '
             f'`{ranked[1][0].controller}`: {fmt(cid, ranked[1][1])})'
             for cid, ranked in paper_best if len(ranked) > 1]
     if wins:
         lines.append('- Stabilizer wins: ' + '; '.join(wins) + '.')
+    for label in [c for c in dict.fromkeys(c.controller for c, _ in results.values())
+                  if c.startswith('paper (36)')]:
+        near, misses = near_best(winners, label)
+        lines.append(f'- `{label}` is best or within {100 * NEAR_BEST:.0f} % of the best in '
+                     f'{near} of {len(winners)} cases'
+                     + (f" (not in: {'; '.join(misses)})" if misses else '') + '.')
     losses = []
     for cid, ranked in winners:
         if ranked[0][0].controller == PAPER_LABEL:
@@ -286,7 +320,8 @@ def verdict(results):
         losses.append(f'{_case_name(cid)}: `{ranked[0][0].controller}` '
                       f'({fmt(cid, ranked[0][1])}) vs `{PAPER_LABEL}` ({fmt(cid, paper[0])})')
     if losses:
-        lines.append('- A baseline wins: ' + '; '.join(losses) + '.')
+        lines.append(f'- Another controller than `{PAPER_LABEL}` wins: ' + '; '.join(losses)
+                     + '.')
     tally = {}
     for _, ranked in winners:
         tally[ranked[0][0].controller] = tally.get(ranked[0][0].controller, 0) + 1

@@ -7,7 +7,7 @@ The first-contact study: the first impact, the approach cost and the online esti
 to the end), and the recommended controller (the first-contact guard with both estimates) again
 with wrong priors (``K^_r`` and ``T^_d`` times the factors of ``priors``). Per run it measures
 the first-impact peak ``max f / f_d``, contact losses, the time to 90 % of the target, the
-settling time and the steady error (the last 2 s), the share of the approach spent in the
+settling time and the steady error (RMS over the last ``STEADY_WINDOW``), the share of the approach spent in the
 retreat branch of (36c), and the estimates' errors and convergence times. It writes
 ``DIR/report.md`` (every table), ``DIR/metrics.csv`` (one row per run), the PNG plots, and with
 ``--doc`` the generated block of the study's markdown page. Runs go to at most ``--jobs``
@@ -50,6 +50,7 @@ STIFFNESS_WITHIN = 2.0       # s after the first contact
 DEADTIME_WITHIN = 3.0        # s after the first motion
 STEADY_RATIO_LIMIT = 1.5     # steady error with wrong priors against the true ones
 MOTION_COUNTS = 2            # first motion: the encoder moved this many counts
+STEADY_WINDOW = 5.0          # s: the steady error is the RMS of f - f_d over the run's end
 
 
 @dataclass(frozen=True)
@@ -215,6 +216,8 @@ def run_metrics(trace, scenario):
     moved = active & (np.abs(trace.position - trace.position[np.argmax(active)])
                       > MOTION_COUNTS * scenario.plant.encoder_resolution)
     t_motion = float(t[np.argmax(moved)]) if moved.any() else math.nan
+    steady = active & (t >= t[-1] - STEADY_WINDOW + 1e-9)
+    err = trace.f[steady] - trace.f_d[steady]
     out = {
         'peak_ratio': float(np.max(trace.f[active]) / f_d) if active.any() else math.nan,
         'contact_losses': contact_losses(trace, scenario),
@@ -222,8 +225,8 @@ def run_metrics(trace, scenario):
         'first_motion': t_motion - start,
         't_09': t09,
         'settling': p.settling_time if p else math.nan,
-        'steady_rms': p.steady_rms if p else math.nan,
-        'steady_bias': p.steady_bias if p else math.nan,
+        'steady_rms': float(np.sqrt(np.mean(err ** 2))) if len(err) else math.nan,
+        'steady_bias': float(np.mean(err)) if len(err) else math.nan,
         'retreat_share': _retreat_share(trace, scenario, k_contact),
         'floor_t09': time_floor(scenario),
         'duration': scenario.duration,
@@ -666,7 +669,7 @@ def write_report(out_dir, results, config, wall_time, plots):
              '## Approach, rise and accuracy', '',
              'Times in s after the start; `floor t_0.9` is the shortest time to 0.9 f_d any '
              'controller can have with a peak of at most 1.2 f_d (docs/first-contact.md); '
-             'steady RMS over the last 2 s; retreat share: approach cycles in the retreat '
+             f'steady RMS over the last {STEADY_WINDOW:g} s; retreat share: approach cycles in the retreat '
              'branch of (36c).', '',
              timing_table(results, config, timed), '',
              f'## Estimates of `{rec}`', '', estimate_table(results, config), '',

@@ -7,7 +7,8 @@ from hydro_force_control.study import compare
 from hydro_force_control.tools.experiments import main as experiments_main
 import pytest
 
-ALL_CONTROLLERS = ('paper (36)', 'paper (13)', 'proxy large B_x', 'smith', 'admittance', 'pi')
+ALL_CONTROLLERS = ('paper (36)', 'paper (13)', 'paper (36) + guard + estimation',
+                   'proxy large B_x', 'smith', 'admittance', 'pi')
 
 
 def test_every_registered_algorithm_takes_part(monkeypatch):

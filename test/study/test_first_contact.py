@@ -1,0 +1,171 @@
+"""
+The first-contact study: its command (quick set) and its goals on a few fast cases.
+
+The goals are those of docs/first-contact.md. Each test runs the study's own cases (the same
+scenarios as the full study, a reduced grid: T_d = 0.3 s and the 0.2 mm gap) and asserts the
+goal on the numbers; a goal the study misses is a strict xfail whose reason quotes the measured
+value, so it fails the day it is met.
+"""
+
+import math
+
+from hydro_force_control.study import compare, first_contact as fc
+from hydro_force_control.tools.experiments import main as experiments_main
+import pytest
+
+RECOMMENDED = 'guard + estimation'
+REFERENCE = 'eq. (36)'
+
+
+def reduced_config(**changes):
+    """The study's configuration on a fast grid: T_d = 0.3 s, 0.2 mm, two environments."""
+    config = fc.load_config()
+    config.update(deadtimes=[0.3], environments=['rubber', 'steel'], targets=[200.0, 500.0],
+                  gaps=[0.0002])
+    config['controllers'] = [c for c in config['controllers']
+                             if c['label'] in (REFERENCE, 'guard', RECOMMENDED)]
+    config.update(changes)
+    return config
+
+
+@pytest.fixture(scope='module')
+def runs():
+    config = reduced_config()
+    return fc.run_cases(fc.build_cases(config), config, jobs=1), config
+
+
+def nominal(results, controller):
+    return {c.case_id: r.metrics for c, r in results.values()
+            if c.controller == controller and c.prior is None}
+
+
+def test_the_full_study_is_the_issue_grid():
+    config = fc.load_config()
+    cases = fc.build_cases(config)
+    grid = 3 * 2 * 2 * 2
+    assert len({c.case_id for c in cases}) == grid
+    assert len(cases) == grid * (len(config['controllers']) + 4)
+    assert len({c.key for c in cases}) == len(cases)
+    for c in cases:
+        s = c.scenario
+        assert s.plant.contact_position - s.plant.initial_position == pytest.approx(c.gap)
+        assert s.deadtime == c.deadtime and s.target.levels == (0.0, c.target)
+        k_true = s.plant.environment_stiffness
+        factor = c.prior[1] if c.prior else 1.0
+        k_factor = factor if c.prior and c.prior[0] == 'stiffness' else 1.0
+        td_factor = factor if c.prior and c.prior[0] == 'deadtime' else 1.0
+        assert s.controller.estimated_stiffness == pytest.approx(k_factor * k_true)
+        assert s.controller.estimated_deadtime == pytest.approx(td_factor * c.deadtime)
+        assert s.duration <= s.start_time + config['duration']['max'] + 1e-9
+        if c.prior:
+            assert c.controller == RECOMMENDED
+
+
+# ---------------------------------------------------------------- the goals
+def test_first_impact_peak_within_1p2_f_d_and_no_contact_loss(runs):
+    results, _ = runs
+    for controller in ('guard', RECOMMENDED):
+        for cid, m in nominal(results, controller).items():
+            assert m['peak_ratio'] <= fc.PEAK_LIMIT, (controller, cid, m['peak_ratio'])
+            assert m['contact_losses'] == 0, (controller, cid)
+    # Eq. (36) on the same cases: the spike the guard removes (the test can fail).
+    assert min(m['peak_ratio'] for m in nominal(results, REFERENCE).values()) > 1.4
+
+
+def test_the_guard_keeps_the_approach_out_of_the_retreat_branch(runs):
+    results, _ = runs
+    for cid, m in nominal(results, RECOMMENDED).items():
+        assert m['retreat_share'] < 0.02, cid
+    assert max(m['retreat_share'] for m in nominal(results, REFERENCE).values()) > 0.2
+
+
+@pytest.mark.xfail(strict=True, reason='study (paper_lab): time to 0.9 f_d of the guard with '
+                   'estimation is 2.3-3.0x that of eq. (36) at T_d = 0.3 s, 0.2 mm (1.7-2.1 s '
+                   'against 0.54-0.75 s); the physical floor of a peak <= 1.2 f_d is 1.0-1.6x')
+def test_time_to_0p9_f_d_at_most_1p5_times_that_of_eq_36(runs):
+    results, _ = runs
+    ref = nominal(results, REFERENCE)
+    for cid, m in nominal(results, RECOMMENDED).items():
+        assert m['t_09'] <= fc.T09_RATIO_LIMIT * ref[cid]['t_09'], cid
+
+
+def test_estimates_from_wrong_priors_converge_in_time(runs):
+    results, _ = runs
+    priors = [(c, r.metrics) for c, r in results.values() if c.prior is not None]
+    assert len(priors) == 4 * 4
+    for c, m in priors:
+        if c.prior[0] == 'stiffness':
+            assert m['k_converged'] <= fc.STIFFNESS_WITHIN, (c.key, m['k_converged'])
+            assert abs(m['k_error']) <= fc.ESTIMATE_TOLERANCE
+        else:
+            assert m['td_converged'] <= fc.DEADTIME_WITHIN, (c.key, m['td_converged'])
+            assert abs(m['td_error']) <= fc.ESTIMATE_TOLERANCE
+
+
+def test_wrong_priors_with_estimation_keep_contact_and_the_steady_error(runs):
+    results, _ = runs
+    true = nominal(results, RECOMMENDED)
+    for c, r in results.values():
+        if c.prior is None:
+            continue
+        assert r.metrics['contact_losses'] == 0, c.key
+        assert r.metrics['steady_rms'] <= fc.STEADY_RATIO_LIMIT * true[c.case_id]['steady_rms'], \
+            (c.key, r.metrics['steady_rms'], true[c.case_id]['steady_rms'])
+
+
+def test_goals_summarise_the_same_numbers(runs):
+    results, config = runs
+    found = {name: (met, figures) for name, met, figures in fc.goals(results, config)}
+    assert found['first-impact peak <= 1.2 f_d in every case'][0]
+    assert found['no contact loss'][0]
+    assert not found['time to 0.9 f_d <= 1.5x that of eq. (36)'][0]
+    assert 'physical floor' in found['time to 0.9 f_d <= 1.5x that of eq. (36)'][1]
+
+
+@pytest.mark.parametrize('case', [('E3', 'steel T_d=0.6', None),
+                                  ('deadtime_sweep', 'steel', 1.5),
+                                  ('stiffness_sweep', 'rubber', 2.0)])
+def test_compare_the_guard_with_estimation_is_best_or_within_5_percent(case):
+    # Three of the 24 cases of the comparison (the goal: 22 of 24), every controller.
+    config = compare.load_config()
+    cases = [c for c in compare.build_cases(config) if (c.group, c.case, c.ratio) == case]
+    results = compare.run_cases(cases, jobs=1)
+    winners, _ = compare.verdict(results)
+    near, misses = compare.near_best(winners, 'paper (36) + guard + estimation')
+    assert near == 1, misses
+
+
+# ---------------------------------------------------------------- the command
+def test_quick_study_writes_report_csv_plots_and_the_doc_block(tmp_path):
+    doc = tmp_path / 'page.md'
+    doc.write_text(f'# Page\n\nprose\n\n{fc.DOC_BEGIN}\nold\n{fc.DOC_END}\nmore\n')
+    out = tmp_path / 'out'
+    rc = experiments_main(['first-contact', '--quick', '--out', str(out), '--jobs', '1',
+                           '--doc', str(doc)])
+    assert rc == 0
+    report = (out / 'report.md').read_text()
+    for heading in ('## Goals', '## First-impact peak', '## Approach, rise and accuracy',
+                    '## Wrong priors'):
+        assert heading in report
+    assert '| T_d=0.3 rubber 200 N gap 0.2 mm |' in report
+    rows = (out / 'metrics.csv').read_text().splitlines()
+    assert rows[0].startswith('case,controller,prior,peak_ratio')
+    assert len(rows) == 1 + 2 + 2          # two controllers, two wrong priors
+    for png in ('forces_gap_200um.png', 'estimates.png', 'summary.png'):
+        assert (out / png).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+        assert f']({png})' in report
+    text = doc.read_text()
+    assert text.startswith('# Page\n\nprose\n\n') and text.endswith(f'{fc.DOC_END}\nmore\n')
+    assert 'old' not in text and '### Goals' in text and '(out/report.md)' in text
+    peak = float(rows[1].split(',')[3])
+    assert math.isfinite(peak) and peak > 0.0
+
+
+def test_bad_command_lines_exit_2_with_one_line(tmp_path, capsys):
+    assert experiments_main(['first-contact', '--jobs', '0', '--out', str(tmp_path)]) == 2
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('controllers: []\n')
+    assert experiments_main(['first-contact', '--config', str(bad), '--out',
+                             str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith('first-contact: error:') and "missing key 'preset'" in err[-1]
