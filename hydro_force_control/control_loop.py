@@ -207,8 +207,8 @@ class ControlLoop:
         if controller is not None and controller != self.controller_params:
             check_extensions(self.settings.algorithm, controller)
             if _estimation_changed(self.controller_params, controller):
-                # A new prior or estimator setting: the estimates start over from it.
-                self.estimation = Estimation(controller) if controller.estimates else None
+                self.estimation = _new_estimation(self.controller_params, controller,
+                                                  self.algorithm)
             if hasattr(self.algorithm, 'set_params'):
                 self.algorithm.set_params(controller)
             else:
@@ -438,6 +438,21 @@ _ESTIMATION_FIELDS = ('estimate_stiffness', 'estimate_deadtime', 'estimated_stif
 
 def _estimation_changed(old, new):
     return any(getattr(old, n) != getattr(new, n) for n in _ESTIMATION_FIELDS)
+
+
+def _new_estimation(old, new, algorithm):
+    # Another estimator setting continues from the estimates in use (no jump); a new prior
+    # restarts from it, as the controller does (ForceController.set_params).
+    if not new.estimates:
+        return None
+    same_priors = (old.estimated_stiffness == new.estimated_stiffness
+                   and old.estimated_deadtime == new.estimated_deadtime)
+    start = None
+    if same_priors and old.estimates:
+        start = (algorithm.stiffness if old.estimate_stiffness else new.estimated_stiffness,
+                 algorithm.deadtime if old.estimate_deadtime else new.estimated_deadtime,
+                 algorithm.velocity_ratio if old.estimate_deadtime else 1.0)
+    return Estimation(new, start)
 
 
 def _is_number(x):

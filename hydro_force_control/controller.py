@@ -264,6 +264,8 @@ class ForceController:
         self._den = p.proxy_mass + p.proxy_viscosity * p.period
         self._half_m = 0.5 * p.estimated_mass
         k, td = p.estimated_stiffness, p.estimated_deadtime
+        if not p.estimate_deadtime:
+            self._rho = 1.0
         if old is not None:
             if p.estimate_stiffness and old.estimated_stiffness == k:
                 k = self._stiffness

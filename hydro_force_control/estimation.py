@@ -258,13 +258,18 @@ class Estimation:
     """
     The control loop's estimators of ``K^_r`` and ``T^_d`` for one :class:`ControllerParams`.
 
+    ``start``: ``(K^_r, T^_d, rho)`` to continue from instead of the configured values.
     ``stiffness`` and ``deadtime`` are the values in use (the configured ones until learned),
     ``velocity_ratio`` the guard's rho (1 until learned, only with ``estimate_deadtime``).
     """
 
-    def __init__(self, params):
+    def __init__(self, params, start=None):
         T = params.period
         self.params = params
+        # ``start``: (K^_r, T^_d, rho) to continue from (a parameter change at runtime that
+        # kept the priors), clipped to the new bounds; else the configured values.
+        k0, td0, rho0 = start if start is not None else (
+            params.estimated_stiffness, params.estimated_deadtime, 1.0)
         tau = params.estimate_time_constant
         self._k = self._td = self._rho = None
         # The last accepted estimator outputs; the filters keep moving towards them.
@@ -273,12 +278,12 @@ class Estimation:
             lo, hi = params.estimate_bounds('stiffness')
             self._k_est = StiffnessEstimator(T, params.contact_force_threshold,
                                              0.5 * params.force_deadband)
-            self._k = LogFilter(params.estimated_stiffness, lo, hi, T, tau)
+            self._k = LogFilter(k0, lo, hi, T, tau)
         if params.estimate_deadtime:
             lo, hi = params.estimate_bounds('deadtime')
             self._td_est = DeadtimeEstimator(T, lo, hi)
-            self._td = LogFilter(params.estimated_deadtime, lo, hi, T, tau)
-            self._rho = LogFilter(1.0, *VELOCITY_RATIO_BOUNDS, T, tau)
+            self._td = LogFilter(td0, lo, hi, T, tau)
+            self._rho = LogFilter(rho0, *VELOCITY_RATIO_BOUNDS, T, tau)
 
     @property
     def stiffness(self):

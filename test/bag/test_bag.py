@@ -102,7 +102,9 @@ def write_bag(path, trace, t0_ns=1_000_000_000, with_state=True, params=None):
                            v=trace.v_est[k], v_x_raw=trace.v_x_raw[k], v_x=trace.v_x[k],
                            V_RE=trace.V_RE[k], V_D=trace.V_D[k], limited=trace.limited[k],
                            branch=BRANCH_CODES['push'], active=float(trace.active[k]),
-                           armed=1.0)
+                           armed=1.0, position=trace.position[k],
+                           stiffness_estimate=trace.stiffness_estimate[k],
+                           deadtime_estimate=trace.deadtime_estimate[k])
                 w.write(conns['/controller/state'], tick + 500_000,
                         state_bytes([row[n] for n in STATE_FIELDS]))
                 w.write(conns['/valve_command'], tick + 400_000,
@@ -133,6 +135,43 @@ def test_state_replay_of_a_simulated_run_reproduces_its_commands_bit_for_bit(sim
     np.testing.assert_array_equal(result.u, trace.u_cmd)
     np.testing.assert_array_equal(result.v_x, trace.v_x)
     assert np.any(trace.u_cmd != 0.0)
+
+
+def test_state_replay_reproduces_the_guard_and_the_online_estimates_bit_for_bit(tmp_path):
+    # The estimators run in the control loop on the recorded inputs (f, v, position): the
+    # replay recomputes the commands and the estimates exactly, from the recorded parameters.
+    scenario = short_scenario(duration=3.0, controller=replace(
+        short_scenario().controller, first_contact_guard=True, estimate_stiffness=True,
+        estimate_deadtime=True, estimated_stiffness=2.0e5, estimated_deadtime=0.2))
+    trace = simulate(scenario)
+    rec = recording.Recording(write_bag(tmp_path / 'estimating', trace))
+    np.testing.assert_array_equal(rec.state()['stiffness_estimate'], trace.stiffness_estimate)
+    result = replay.replay_state(rec, replay.ReplayConfig(scenario.controller, scenario.actuator))
+    np.testing.assert_array_equal(result.u, trace.u_cmd)
+    np.testing.assert_array_equal(result.stiffness_estimate, trace.stiffness_estimate)
+    np.testing.assert_array_equal(result.deadtime_estimate, trace.deadtime_estimate)
+    assert result.comparison()['max_abs_du'] == 0.0
+    assert trace.stiffness_estimate[-1] != 2.0e5 and trace.deadtime_estimate[-1] != 0.2
+    # The same recording replayed with the paper's law: other commands, configured values.
+    plain = replay.replay_state(rec, replay.ReplayConfig(
+        replace(scenario.controller, first_contact_guard=False, estimate_stiffness=False,
+                estimate_deadtime=False), scenario.actuator))
+    assert plain.comparison()['max_abs_du'] > 1e-3
+    assert set(plain.stiffness_estimate[plain.active == 1.0]) == {2.0e5}
+
+
+def test_state_rows_of_older_bags_read_the_estimates_as_nan(tmp_path):
+    trace = simulate(short_scenario(duration=0.5))
+    path = write_bag(tmp_path / 'old', trace)
+    rec = recording.Recording(path)
+    values = rec.series[interfaces.STATE_TOPIC].values
+    rec.series[interfaces.STATE_TOPIC].values = values[:, :STATE_FIELDS.index('position') + 1]
+    state = rec.state()
+    assert np.all(np.isnan(state['stiffness_estimate'])) and np.all(
+        np.isnan(state['deadtime_estimate']))
+    assert np.array_equal(state['position'], trace.position)
+    tr = recording.recording_trace(rec)
+    assert np.all(np.isnan(tr.stiffness_estimate))
 
 
 def test_sensor_replay_of_a_simulated_run_reproduces_its_commands(sim_bag):

@@ -178,9 +178,9 @@ def test_the_energy_window_is_continuous_in_an_estimated_deadtime():
     assert energy(False, 0.3) != energy(False, 0.3 - step)
 
 
-@pytest.mark.parametrize('bad', [dict(stiffness=math.nan), dict(stiffness=0.0),
-                                 dict(deadtime=-0.1), dict(deadtime=math.inf),
-                                 dict(velocity_ratio=0.0), dict(velocity_ratio=math.nan)])
+@pytest.mark.parametrize('bad', [{'stiffness': math.nan}, {'stiffness': 0.0},
+                                 {'deadtime': -0.1}, {'deadtime': math.inf},
+                                 {'velocity_ratio': 0.0}, {'velocity_ratio': math.nan}])
 def test_set_estimates_refuses_nonsense_and_changes_nothing(bad):
     c = ForceController(ESTIMATING)
     before = (c.stiffness, c.deadtime, c.velocity_ratio)
@@ -199,12 +199,12 @@ def test_set_params_keeps_an_estimate_unless_its_prior_changed():
 
 
 @pytest.mark.parametrize('changes, match', [
-    (dict(estimate_deadtime=True, estimated_deadtime=0.0), 'estimate_deadtime needs'),
-    (dict(estimate_range=0.5), 'estimate_range'),
-    (dict(force_deadband=-1.0), 'force_deadband'),
-    (dict(estimate_time_constant=0.0), 'estimate_time_constant'),
-    (dict(contact_force_threshold=math.nan), 'contact_force_threshold'),
-    (dict(first_contact_guard=1), 'first_contact_guard must be a bool'),
+    ({'estimate_deadtime': True, 'estimated_deadtime': 0.0}, 'estimate_deadtime needs'),
+    ({'estimate_range': 0.5}, 'estimate_range'),
+    ({'force_deadband': -1.0}, 'force_deadband'),
+    ({'estimate_time_constant': 0.0}, 'estimate_time_constant'),
+    ({'contact_force_threshold': math.nan}, 'contact_force_threshold'),
+    ({'first_contact_guard': 1}, 'first_contact_guard must be a bool'),
 ])
 def test_extension_parameters_are_validated(changes, match):
     with pytest.raises(ValueError, match=match):
@@ -244,3 +244,28 @@ def test_the_loop_estimates_change_gradually_whatever_the_data(rows):
             assert abs(math.log(td_hat / last[1])) <= limit
         last = (k_hat, td_hat)
         assert -1.0 <= c.u <= 1.0
+
+
+def test_a_runtime_parameter_change_continues_the_estimates_or_restarts_from_a_new_prior():
+    p = replace(ESTIMATING, estimated_deadtime=0.2, first_contact_guard=True)
+    loop = ControlLoop(p)
+    rng = np.random.default_rng(4)
+    f, pos, v = _contact_data(2.0e6)
+    for k in range(len(f)):
+        loop.replay_cycle(k * T, f[k], 300.0, v[k] + rng.normal(0, 1e-4), True, pos[k])
+    learned = loop.algorithm.stiffness
+    assert learned > 1.2 * p.estimated_stiffness
+    # Another estimator setting: the next cycle uses the learned value, no jump.
+    loop.reconfigure(replace(p, estimate_time_constant=0.5))
+    c = loop.replay_cycle(len(f) * T, 300.0, 300.0, 0.0, True, pos[-1])
+    assert c.stiffness_estimate == learned
+    assert loop.estimation.stiffness == pytest.approx(learned, rel=0.05)
+    # A new prior: both the controller and the estimators restart from it.
+    loop.reconfigure(replace(p, estimate_time_constant=0.5, estimated_stiffness=4.0e5))
+    c = loop.replay_cycle(len(f) * T + T, 300.0, 300.0, 0.0, True, pos[-1])
+    assert c.stiffness_estimate == 4.0e5 and loop.estimation.stiffness == 4.0e5
+    # Estimation off: the configured values, and the guard's rho back to 1.
+    loop.reconfigure(replace(p, estimate_stiffness=False, estimate_deadtime=False))
+    c = loop.replay_cycle(len(f) * T + 2 * T, 300.0, 300.0, 0.0, True, pos[-1])
+    assert loop.estimation is None and loop.algorithm.velocity_ratio == 1.0
+    assert (c.stiffness_estimate, c.deadtime_estimate) == (p.estimated_stiffness, 0.2)

@@ -100,17 +100,25 @@ def test_all_nodes_exit_zero_on_sigint_and_sigterm(processes):
     assert all('Traceback' not in processes.output(p) for p in procs)
 
 
-@pytest.mark.parametrize('name, stabilizer, deadtime, algorithm', [
-    ('E1', False, 0.0, ('paper', ())),
-    ('E3', True, 0.3, ('paper', ())),
+# The first-contact guard with both online estimates (docs/first-contact.md).
+EXTENSIONS = {'first_contact_guard': True, 'estimate_stiffness': True, 'estimate_deadtime': True}
+
+
+@pytest.mark.parametrize('name, stabilizer, deadtime, algorithm, extensions', [
+    ('E1', False, 0.0, ('paper', ()), {}),
+    ('E3', True, 0.3, ('paper', ()), {}),
+    # The extensions run in the node's control loop exactly as in simulate().
+    ('E3', True, 0.3, ('paper', ()), EXTENSIONS),
     # A baseline with an option runs on the node exactly as in simulate(): one control loop.
-    ('E3', False, 0.3, ('smith', (('window', 0.25),))),
-    ('E3', False, 0.3, ('admittance', ())),
+    ('E3', False, 0.3, ('smith', (('window', 0.25),)), {}),
+    ('E3', False, 0.3, ('admittance', ()), {}),
 ])
-def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, algorithm):
+def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, algorithm,
+                                                   extensions):
     base = Scenario.from_yaml(os.path.join(ROOT, 'config', 'scenarios', f'{name}.yaml'))
     scenario = replace(base, deadtime=deadtime, duration=3.0, start_time=0.5,
-                       controller=replace(base.controller, stabilizer_enabled=stabilizer),
+                       controller=replace(base.controller, stabilizer_enabled=stabilizer,
+                                          **extensions),
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 1.5]),
                        algorithm=algorithm[0], algorithm_options=algorithm[1])
     trace, metrics, codes = bringup.run({}, scenario, lockstep=True)
@@ -128,6 +136,18 @@ def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, a
     np.testing.assert_allclose(trace.velocity, offline.velocity, rtol=0, atol=1e-9)
     np.testing.assert_allclose(trace.contact_force, offline.contact_force, rtol=0, atol=1e-6)
     assert np.any(trace.u_cmd != 0.0) and metrics is not None
+    # The K^_r and T^_d each cycle used, published on ~/state: online estimates that moved
+    # from the configured values, or the configured values themselves.
+    active = offline.active
+    np.testing.assert_allclose(trace.stiffness_estimate[active],
+                               offline.stiffness_estimate[active], rtol=1e-9)
+    np.testing.assert_allclose(trace.deadtime_estimate[active],
+                               offline.deadtime_estimate[active], rtol=1e-9)
+    if algorithm[0] == 'paper':
+        c = scenario.controller
+        moved = (np.any(offline.stiffness_estimate != c.estimated_stiffness)
+                 and np.any(offline.deadtime_estimate != c.estimated_deadtime))
+        assert moved == bool(extensions)
 
 
 def test_bringup_command_runs_a_scenario_and_prints_metrics(tmp_path):

@@ -18,7 +18,7 @@ REFERENCE = 'eq. (36)'
 
 
 def reduced_config(**changes):
-    """The study's configuration on a fast grid: T_d = 0.3 s, 0.2 mm, two environments."""
+    """Return the study's configuration on a fast grid: T_d = 0.3 s, 0.2 mm, both blocks."""
     config = fc.load_config()
     config.update(deadtimes=[0.3], environments=['rubber', 'steel'], targets=[200.0, 500.0],
                   gaps=[0.0002])
