@@ -10,12 +10,14 @@ configured values; ``ControlLoop`` runs it and hands the results to the algorith
 Stiffness (:class:`StiffnessEstimator`)
     In contact the measured force follows the rod position, ``f = a + K_r p + c v`` (``a``: the
     contact point, ``c v``: friction and environment damping, which bias a plain force/position
-    slope by 10 % on this plant; ``v`` is the encoder velocity's moving average over
-    ``VELOCITY_SMOOTHING``). Exponentially weighted least squares over the contact
+    slope by ~10 % on this plant; ``v`` is the centred position difference over
+    ``FRICTION_SMOOTHING``, paired with the sample in its middle: the regression is aligned in
+    time, 80 ms late). Only sliding samples count (the rod moved ``SLIDING_COUNTS`` encoder
+    counts across that span; the count is the smallest position step seen): a rod held by
+    friction shows force changes without position changes. Exponentially weighted least squares over the contact
     samples (``f > contact_force_threshold``, above the force free motion needs) with a memory
     of ``STIFFNESS_MEMORY`` is recursive least squares with forgetting, computed from centred
-    moments so that it cannot wind up. Force and position are sampled together, so the
-    regression is aligned by construction. A new slope is accepted only while the window holds
+    moments so that it cannot wind up. A new slope is accepted only while the window holds
     a force spread (standard deviation) of at least half the ``force_deadband`` and the fit
     explains ``MIN_FIT`` of it: at rest in contact noise and encoder quantisation dominate the
     data, carry no slope (they would bias it low) and the estimate holds.
@@ -29,8 +31,10 @@ Deadtime (:class:`DeadtimeEstimator`)
     velocity (largest ``S_xy^2 / (S_xx S_yy)``, refined by a parabola between samples) is the
     deadtime: the total one, software plus valve transport delay and spool lag. It is accepted
     only when it explains at least ``MIN_EXPLAINED`` of the velocity and clearly more than the
-    average lag (``MIN_CONTRAST``): a constant command or a rod at rest carries no delay
-    information and the estimate holds. The fitted gain ``rho`` at that lag, the share of the
+    average lag (``MIN_CONTRAST``), over a memory in which the rod travelled
+    ``MIN_MOTION_COUNTS`` encoder counts (the count: the smallest speed seen, one count per
+    period): a constant command, a rod at rest or one crawling a count at a time carries no
+    delay information and the estimate holds. The fitted gain ``rho`` at that lag, the share of the
     commanded velocity the valve delivers, scales the guard's displacement in flight.
 
 Both estimates move towards their estimators' values through a first-order filter in the log
@@ -39,6 +43,7 @@ domain with ``estimate_time_constant`` and stay within
 makes the command jump.
 """
 
+from collections import deque
 import math
 
 import numpy as np
@@ -49,12 +54,20 @@ STIFFNESS_MEMORY = 1.0
 MIN_FIT = 0.9
 #: Memory (time constant, s) of the delay correlation's exponential forgetting.
 DEADTIME_MEMORY = 4.0
+#: A contact sample enters the stiffness fit when the rod slid this many encoder counts across
+#: the friction regressor's span.
+SLIDING_COUNTS = 2
+#: Span (s) of the centred position difference that is the stiffness fit's friction regressor.
+FRICTION_SMOOTHING = 0.16
 #: Moving-average length (s) applied to both commanded and measured velocity for the delay fit.
 VELOCITY_SMOOTHING = 0.08
 #: A delay is accepted when its lag explains at least this share of the velocity variance ...
 MIN_EXPLAINED = 0.5
 #: ... and this much more than the average lag of the range does.
 MIN_CONTRAST = 0.15
+#: ... and when the rod travelled this many encoder counts within the memory: a rod crawling a
+#: count per half second carries its delay only to the nearest half second.
+MIN_MOTION_COUNTS = 20
 #: Bounds of the velocity ratio rho (commanded to delivered) the guard may use.
 VELOCITY_RATIO_BOUNDS = (0.1, 1.0)
 
@@ -110,33 +123,51 @@ class StiffnessEstimator:
     ``K_r`` from force against rod position in contact (module docstring); SI units.
 
     ``raw`` is the last accepted least-squares slope (N/m, NaN before the first), ``samples``
-    the number of contact samples used.
+    the number of contact samples used, ``count`` the encoder resolution seen so far (m).
     """
 
     def __init__(self, period, threshold, min_force_std, memory=STIFFNESS_MEMORY,
-                 smoothing=VELOCITY_SMOOTHING):
-        self._v_avg = MovingAverage(round(smoothing / period))
+                 smoothing=FRICTION_SMOOTHING):
+        self.period = period
         self.threshold = float(threshold)
         self.min_force_std = float(min_force_std)
         self._lam = math.exp(-period / memory)
+        # The last 2 h + 1 samples: the middle one is regressed on the velocity across them.
+        self._h = max(int(round(0.5 * smoothing / period)), 1)
+        self._window = deque(maxlen=2 * self._h + 1)
         self.raw = math.nan
         self.samples = 0
+        self.count = math.inf
         self._ref = math.nan
         # Exponentially weighted sums of 1, p, v, f and their products (p relative to _ref).
         self._s = [0.0] * 10
 
-    def update(self, f, p, v):
-        """Take one sample (N, m, m/s); return the accepted slope or NaN."""
-        if not (math.isfinite(f) and math.isfinite(p) and math.isfinite(v)):
+    def update(self, f, p):
+        """Take one sample (force N, position m); return the accepted slope or NaN."""
+        if not (math.isfinite(f) and math.isfinite(p)):
+            self._window.clear()        # no velocity across a gap
+            return math.nan
+        window = self._window
+        if window:
+            step = abs(p - window[-1][1])
+            if step > 0.0 and not step >= self.count:
+                self.count = step       # the encoder's count: the smallest step seen
+        window.append((f, p))
+        if len(window) < window.maxlen:
             return math.nan
         # The encoder velocity is quantised (one count per period is 0.5 mm/s at 5 um and
-        # 10 ms): its moving average is the friction regressor.
-        v = self._v_avg.update(v)
-        if not f > self.threshold:
+        # 10 ms) and a backward average lags: the centred difference across the window, paired
+        # with the window's middle sample, is the friction regressor without either.
+        f, x = window[self._h]
+        moved = window[-1][1] - window[0][1]
+        v = moved / ((len(window) - 1) * self.period)
+        # A rod held by friction (less than two counts across the window) shows force without
+        # position change: not the spring.
+        if not (f > self.threshold and abs(moved) >= SLIDING_COUNTS * self.count):
             return math.nan
         if math.isnan(self._ref):
-            self._ref = p
-        x = p - self._ref
+            self._ref = x
+        x -= self._ref
         lam = self._lam
         s = self._s
         for i, term in enumerate((1.0, x, v, f, x * x, x * v, v * v, x * f, v * f, f * f)):
@@ -201,6 +232,8 @@ class DeadtimeEstimator:
         self._sxy = np.zeros(n - d0)
         self._tmp = np.zeros(n - d0)
         self._syy = 0.0
+        self._quantum = math.inf
+        self._moved = 0.0           # encoder counts travelled, exponentially weighted
         self._count = 0
         self.raw = math.nan
         self.ratio = math.nan
@@ -215,6 +248,9 @@ class DeadtimeEstimator:
         """
         x = self._x_avg.update(v_x if measured else 0.0)
         y = self._y_avg.update(v if measured else 0.0)
+        speed = abs(v) if measured else 0.0
+        if 0.0 < speed < self._quantum:
+            self._quantum = speed       # one encoder count per period: the smallest speed seen
         n, j = self._n, (self._j - 1) % self._n
         self._j = j
         self._x[j] = self._x[j + n] = x
@@ -223,13 +259,15 @@ class DeadtimeEstimator:
         self._p[j] = self._p[j + n] = self._p_now
         self._sxy *= lam
         self._syy *= lam
+        self._moved = lam * self._moved + speed / self._quantum
         if not measured:
             return math.nan
         np.multiply(self._x[j + self._d0:j + n], y, out=self._tmp)
         self._sxy += self._tmp
         self._syy += y * y
         self._count += 1
-        if self._count % self.EVALUATE_EVERY or not self._syy > 0.0:
+        if self._count % self.EVALUATE_EVERY or not self._syy > 0.0 \
+                or self._moved < MIN_MOTION_COUNTS:
             return math.nan
         return self._evaluate(j)
 
@@ -308,7 +346,7 @@ class Estimation:
         """
         ok = active and math.isfinite(f) and math.isfinite(position) and math.isfinite(v)
         if self._k is not None and ok:
-            k = self._k_est.update(f, position, v)
+            k = self._k_est.update(f, position)
             if math.isfinite(k):
                 self._k_target = k
             if self._k_target is not None:

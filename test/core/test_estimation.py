@@ -57,29 +57,47 @@ def _contact_data(k_true, n=400, seed=1, noise=2.0, resolution=5e-6):
 @pytest.mark.parametrize('k_true', [5.0e5, 1.0e6, 3.0e6])
 def test_stiffness_regression_finds_the_spring_despite_friction_noise_and_quantisation(k_true):
     est = StiffnessEstimator(T, threshold=60.0, min_force_std=10.0)
-    for f, p, v in zip(*_contact_data(k_true)):
-        est.update(f, p, v)
-    assert est.raw == pytest.approx(k_true, rel=0.05)
+    for f, p, _ in zip(*_contact_data(k_true)):
+        est.update(f, p)
+    assert est.raw == pytest.approx(k_true, rel=0.03)
 
 
 def test_stiffness_ignores_free_motion_below_the_threshold_and_holds_without_excitation():
     est = StiffnessEstimator(T, threshold=60.0, min_force_std=10.0)
     # Free motion: 50 N of friction while the rod travels 5 mm; none of it is contact.
     for k in range(300):
-        assert math.isnan(est.update(50.0 + np.sin(k), 0.095 + 1.7e-5 * k, 1.7e-3))
+        assert math.isnan(est.update(50.0 + np.sin(k), 0.095 + 1.7e-5 * k))
     assert est.samples == 0 and math.isnan(est.raw)
-    for f, p, v in zip(*_contact_data(5.0e5)):
-        est.update(f, p, v)
-    assert est.raw == pytest.approx(5.0e5, rel=0.05)
+    for f, p, _ in zip(*_contact_data(5.0e5)):
+        est.update(f, p)
+    assert est.raw == pytest.approx(5.0e5, rel=0.03)
     # At rest in contact (constant force, noise only): once the ramp is forgotten no new slope
     # is accepted, and the estimate holds.
     rng = np.random.default_rng(2)
     for _ in range(600):
-        est.update(200.0 + rng.normal(0.0, 2.0), 0.1003, 0.0)
+        est.update(200.0 + rng.normal(0.0, 2.0), 0.1003)
     learned = est.raw
     for _ in range(1000):
-        assert math.isnan(est.update(200.0 + rng.normal(0.0, 2.0), 0.1003, 0.0))
+        assert math.isnan(est.update(200.0 + rng.normal(0.0, 2.0), 0.1003))
     assert est.raw == learned and math.isfinite(learned)
+
+
+def test_a_rod_held_by_friction_teaches_no_stiffness():
+    est = StiffnessEstimator(T, threshold=60.0, min_force_std=10.0)
+    f, pos, _ = _contact_data(5.0e5)
+    for a, b in zip(f, pos):
+        est.update(a, b)
+    # Stuck in contact: the force swings by +-40 N (seal friction) while the encoder stays, or
+    # dithers by one count; a slope from these samples would be far too low. (The first
+    # samples still pair the end of the motion with its centred velocity.)
+    stuck = [(f[-1] + 40.0 * math.sin(0.05 * k), pos[-1] + 5e-6 * (k % 7 == 0))
+             for k in range(1000)]
+    for a, b in stuck[:20]:
+        est.update(a, b)
+    learned = est.raw
+    for a, b in stuck[20:]:
+        assert math.isnan(est.update(a, b))
+    assert est.raw == learned and est.count == pytest.approx(5e-6)
 
 
 def _encoder_velocity(y, resolution=5e-6):
@@ -269,3 +287,18 @@ def test_a_runtime_parameter_change_continues_the_estimates_or_restarts_from_a_n
     c = loop.replay_cycle(len(f) * T + 2 * T, 300.0, 300.0, 0.0, True, pos[-1])
     assert loop.estimation is None and loop.algorithm.velocity_ratio == 1.0
     assert (c.stiffness_estimate, c.deadtime_estimate) == (p.estimated_stiffness, 0.2)
+
+
+def test_a_rod_crawling_a_count_at_a_time_teaches_no_deadtime():
+    # 0.04 mm/s commanded, a quarter delivered: one 5 um count every half second, so the start
+    # of the motion shows up to half a second late; the estimate must hold.
+    x = np.r_[np.zeros(100), np.full(1500, 4e-5)]
+    y = _encoder_velocity(_delayed(x, 123, 0.25))
+    est = DeadtimeEstimator(T, 0.24, 6.0)
+    for a, b in zip(x, y):
+        assert math.isnan(est.update(a, b))
+    # The same motion 30 times faster is measured.
+    fast = DeadtimeEstimator(T, 0.24, 6.0)
+    for a, b in zip(30 * x, _encoder_velocity(_delayed(30 * x, 123, 0.25))):
+        fast.update(a, b)
+    assert fast.raw == pytest.approx(1.23, abs=0.05)
