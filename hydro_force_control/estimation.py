@@ -14,10 +14,10 @@ Stiffness (:class:`StiffnessEstimator`)
     ``FRICTION_SMOOTHING``, paired with the sample in its middle: the regression is aligned in
     time, 80 ms late). Only sliding samples count (the rod moved ``SLIDING_COUNTS`` encoder
     counts across that span; the count is the smallest position step seen): a rod held by
-    friction shows force changes without position changes. Exponentially weighted least squares over the contact
-    samples (``f > contact_force_threshold``, above the force free motion needs) with a memory
-    of ``STIFFNESS_MEMORY`` is recursive least squares with forgetting, computed from centred
-    moments so that it cannot wind up. A new slope is accepted only while the window holds
+    friction shows force changes without position changes. Exponentially weighted least
+    squares over the contact samples (``f > contact_force_threshold``, above the force free
+    motion needs) with a memory of ``STIFFNESS_MEMORY`` is recursive least squares with
+    forgetting, computed from centred moments so that it cannot wind up. A new slope is accepted only while the window holds
     a force spread (standard deviation) of at least half the ``force_deadband`` and the fit
     explains ``MIN_FIT`` of it: at rest in contact noise and encoder quantisation dominate the
     data, carry no slope (they would bias it low) and the estimate holds.
