@@ -17,10 +17,11 @@ Stiffness (:class:`StiffnessEstimator`)
     friction shows force changes without position changes. Exponentially weighted least
     squares over the contact samples (``f > contact_force_threshold``, above the force free
     motion needs) with a memory of ``STIFFNESS_MEMORY`` is recursive least squares with
-    forgetting, computed from centred moments so that it cannot wind up. A new slope is accepted only while the window holds
-    a force spread (standard deviation) of at least half the ``force_deadband`` and the fit
-    explains ``MIN_FIT`` of it: at rest in contact noise and encoder quantisation dominate the
-    data, carry no slope (they would bias it low) and the estimate holds.
+    forgetting, computed from centred moments so that it cannot wind up. A new slope is
+    accepted only while the window holds a force spread (standard deviation) of at least half
+    the ``force_deadband`` and the fit explains ``MIN_FIT`` of it: at rest in contact noise and
+    encoder quantisation dominate the data, carry no slope (they would bias it low) and the
+    estimate holds.
 
 Deadtime (:class:`DeadtimeEstimator`)
     The rod velocity answers the commanded proxy velocity one deadtime later:
