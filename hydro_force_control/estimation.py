@@ -13,7 +13,7 @@ Stiffness (:class:`StiffnessEstimator`)
     slope by ~10 % on this plant; ``v`` is the centred position difference over
     ``FRICTION_SMOOTHING``, paired with the sample in its middle: the regression is aligned in
     time, 80 ms late). Only sliding samples count (the rod moved ``SLIDING_COUNTS`` encoder
-    counts across that span; the count is the smallest position step seen): a rod held by
+    counts over ``SLIDING_SPAN``; the count is the smallest position step seen): a rod held by
     friction shows force changes without position changes. Exponentially weighted least
     squares over the contact samples (``f > contact_force_threshold``, above the force free
     motion needs) with a memory of ``STIFFNESS_MEMORY`` is recursive least squares with
@@ -35,8 +35,10 @@ Deadtime (:class:`DeadtimeEstimator`)
     average lag (``MIN_CONTRAST``), over a memory in which the rod travelled
     ``MIN_MOTION_COUNTS`` encoder counts (the count: the smallest speed seen, one count per
     period): a constant command, a rod at rest or one crawling a count at a time carries no
-    delay information and the estimate holds. The fitted gain ``rho`` at that lag, the share of the
-    commanded velocity the valve delivers, scales the guard's displacement in flight.
+    delay information and the estimate holds. The fitted gain ``rho`` at the lag of the
+    deadtime in use, the share of the commanded velocity the valve delivers, needs less
+    (``MIN_RATIO_COUNTS`` of motion: a steady approach looks the same at every lag); it scales
+    the guard's displacement in flight and the energy in flight of (36a).
 
 Both estimates move towards their estimators' values through a first-order filter in the log
 domain with ``estimate_time_constant`` and stay within
@@ -55,9 +57,10 @@ STIFFNESS_MEMORY = 1.0
 MIN_FIT = 0.9
 #: Memory (time constant, s) of the delay correlation's exponential forgetting.
 DEADTIME_MEMORY = 4.0
-#: A contact sample enters the stiffness fit when the rod slid this many encoder counts across
-#: the friction regressor's span.
+#: A contact sample enters the stiffness fit when the rod slid this many encoder counts over
+#: the last SLIDING_SPAN (s).
 SLIDING_COUNTS = 2
+SLIDING_SPAN = 0.5
 #: Span (s) of the centred position difference that is the stiffness fit's friction regressor.
 FRICTION_SMOOTHING = 0.16
 #: Moving-average length (s) applied to both commanded and measured velocity for the delay fit.
@@ -69,6 +72,8 @@ MIN_CONTRAST = 0.15
 #: ... and when the rod travelled this many encoder counts within the memory: a rod crawling a
 #: count per half second carries its delay only to the nearest half second.
 MIN_MOTION_COUNTS = 20
+#: rho (the share of the commanded velocity that arrives) needs only this many counts.
+MIN_RATIO_COUNTS = 5
 #: Bounds of the velocity ratio rho (commanded to delivered) the guard may use.
 VELOCITY_RATIO_BOUNDS = (0.1, 1.0)
 
@@ -136,6 +141,7 @@ class StiffnessEstimator:
         # The last 2 h + 1 samples: the middle one is regressed on the velocity across them.
         self._h = max(int(round(0.5 * smoothing / period)), 1)
         self._window = deque(maxlen=2 * self._h + 1)
+        self._positions = deque(maxlen=max(int(round(SLIDING_SPAN / period)), 1) + 1)
         self.raw = math.nan
         self.samples = 0
         self.count = math.inf
@@ -147,6 +153,7 @@ class StiffnessEstimator:
         """Take one sample (force N, position m); return the accepted slope or NaN."""
         if not (math.isfinite(f) and math.isfinite(p)):
             self._window.clear()        # no velocity across a gap
+            self._positions.clear()
             return math.nan
         window = self._window
         if window:
@@ -160,11 +167,12 @@ class StiffnessEstimator:
         # 10 ms) and a backward average lags: the centred difference across the window, paired
         # with the window's middle sample, is the friction regressor without either.
         f, x = window[self._h]
-        moved = window[-1][1] - window[0][1]
-        v = moved / ((len(window) - 1) * self.period)
-        # A rod held by friction (less than two counts across the window) shows force without
-        # position change: not the spring.
-        if not (f > self.threshold and abs(moved) >= SLIDING_COUNTS * self.count):
+        v = (window[-1][1] - window[0][1]) / ((len(window) - 1) * self.period)
+        # A rod held by friction (less than two counts over SLIDING_SPAN) shows force without
+        # position change: not the spring. A creeping rod slides.
+        self._positions.append(p)
+        moved = abs(p - self._positions[0])
+        if not (f > self.threshold and moved >= SLIDING_COUNTS * self.count):
             return math.nan
         if math.isnan(self._ref):
             self._ref = x
@@ -204,7 +212,9 @@ class DeadtimeEstimator:
     The total deadtime from commanded against measured velocity (module docstring); SI units.
 
     Lags cover ``[lo, hi]`` (s). ``raw`` is the last accepted delay (s, NaN before the first),
-    ``ratio`` its velocity ratio rho, ``explained`` the share of the velocity it explains.
+    ``ratio`` its velocity ratio rho, ``explained`` the share of the velocity it explains;
+    ``ratio_in_use`` is rho at the lag passed to :meth:`update` (the deadtime in use), fitted
+    once the rod travelled ``MIN_RATIO_COUNTS``.
     The sums are updated every cycle; the best lag is searched every ``EVALUATE_EVERY`` cycles.
     """
 
@@ -238,14 +248,15 @@ class DeadtimeEstimator:
         self._count = 0
         self.raw = math.nan
         self.ratio = math.nan
+        self.ratio_in_use = math.nan
         self.explained = 0.0
 
-    def update(self, v_x, v, measured=True):
+    def update(self, v_x, v, measured=True, lag=None):
         """
         Take the cycle's commanded ``v_x`` and measured ``v`` (m/s); return the delay or NaN.
 
         ``measured`` False (inactive cycle: valve closed) shifts a zero command in and learns
-        nothing.
+        nothing. ``lag`` (s): the deadtime in use, at which :attr:`ratio_in_use` is fitted.
         """
         x = self._x_avg.update(v_x if measured else 0.0)
         y = self._y_avg.update(v if measured else 0.0)
@@ -267,10 +278,23 @@ class DeadtimeEstimator:
         self._sxy += self._tmp
         self._syy += y * y
         self._count += 1
-        if self._count % self.EVALUATE_EVERY or not self._syy > 0.0 \
-                or self._moved < MIN_MOTION_COUNTS:
+        if self._count % self.EVALUATE_EVERY or not self._syy > 0.0:
+            return math.nan
+        if self._moved >= MIN_RATIO_COUNTS:
+            self.ratio_in_use = self._ratio_at(j, lag)
+        if self._moved < MIN_MOTION_COUNTS:
             return math.nan
         return self._evaluate(j)
+
+    def _ratio_at(self, j, lag):
+        # rho at the lag of the deadtime in use: for the share of the commanded velocity that
+        # arrives, the lag need not be exact (a steady approach looks the same at every lag).
+        if lag is None or not math.isfinite(lag):
+            return math.nan
+        d = min(max(int(round(lag / self.period)), self._d0), self._d1) - self._d0
+        sxx = self._p[j + self._d0 + d]
+        ratio = self._sxy[d] / sxx if sxx > 0.0 else math.nan
+        return float(ratio) if ratio > 0.0 else math.nan
 
     def _evaluate(self, j):
         sxx = np.maximum(self._p[j + self._d0:j + self._n], 1e-300)
@@ -353,9 +377,11 @@ class Estimation:
             if self._k_target is not None:
                 self._k.update(self._k_target)
         if self._td is not None:
-            td = self._td_est.update(v_x if ok else 0.0, v if ok else 0.0, ok)
+            est = self._td_est
+            td = est.update(v_x if ok else 0.0, v if ok else 0.0, ok, self._td.value)
             if math.isfinite(td):
-                self._td_target = (td, self._td_est.ratio)
+                self._td_target = td
             if self._td_target is not None:
-                self._td.update(self._td_target[0])
-                self._rho.update(self._td_target[1])
+                self._td.update(self._td_target)
+            if math.isfinite(est.ratio_in_use):
+                self._rho.update(est.ratio_in_use)

@@ -89,13 +89,13 @@ def test_a_rod_held_by_friction_teaches_no_stiffness():
         est.update(a, b)
     # Stuck in contact: the force swings by +-40 N (seal friction) while the encoder stays, or
     # dithers by one count; a slope from these samples would be far too low. (The first
-    # samples still pair the end of the motion with its centred velocity.)
+    # half second still holds the end of the motion.)
     stuck = [(f[-1] + 40.0 * math.sin(0.05 * k), pos[-1] + 5e-6 * (k % 7 == 0))
              for k in range(1000)]
-    for a, b in stuck[:20]:
+    for a, b in stuck[:60]:
         est.update(a, b)
     learned = est.raw
-    for a, b in stuck[20:]:
+    for a, b in stuck[60:]:
         assert math.isnan(est.update(a, b))
     assert est.raw == learned and est.count == pytest.approx(5e-6)
 
