@@ -18,7 +18,7 @@ import math
 from typing import NamedTuple
 
 from hydro_force_control.algorithms import ALGORITHMS
-from hydro_force_control.control_loop import ControlLoop, LoopSettings
+from hydro_force_control.control_loop import check_extensions, ControlLoop, LoopSettings
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams, MODEL_ONLY_FIELDS
 from hydro_force_control.spec import check_field_ranges, param
@@ -287,6 +287,7 @@ def build_controller_config(values):
         loop=loop, options=options,
         node=dataclass_from_values(ControllerNodeSettings(), values))
     loop.check_against(cfg.actuator)
+    check_extensions(loop.algorithm, cfg.controller)
     return cfg
 
 

@@ -321,7 +321,8 @@ _TRACE_SOURCES = {
     'position': ('truth', 'position'), 'velocity': ('truth', 'velocity'),
     'hydraulic_force': ('truth', 'hydraulic_force'), 'contact_force': ('truth', 'contact_force'),
     'in_contact': ('truth', 'in_contact'), 'at_relief': ('truth', 'at_relief'),
-    'active': ('state', 'active'),
+    'active': ('state', 'active'), 'stiffness_estimate': ('state', 'stiffness_estimate'),
+    'deadtime_estimate': ('state', 'deadtime_estimate'),
 }
 # States matched per pass of build_trace (bounds its working memory).
 TRACE_CHUNK = 65536
