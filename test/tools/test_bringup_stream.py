@@ -58,7 +58,9 @@ def reference_trace(states, truths, period, lockstep, t0=0.0):
             'p_r': tr[TI['rod_pressure']], 'position': tr[TI['position']],
             'velocity': tr[TI['velocity']], 'hydraulic_force': tr[TI['hydraulic_force']],
             'contact_force': tr[TI['contact_force']], 'in_contact': tr[TI['in_contact']],
-            'at_relief': tr[TI['at_relief']], 'active': s[SI['active']]})
+            'at_relief': tr[TI['at_relief']], 'active': s[SI['active']],
+            'stiffness_estimate': s[SI['stiffness_estimate']],
+            'deadtime_estimate': s[SI['deadtime_estimate']]})
     return {n: np.array([r[n] for r in rows], dtype=float) for n in TRACE_FIELDS}
 
 
