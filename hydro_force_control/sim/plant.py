@@ -27,9 +27,12 @@ Model (SI units)
     * Orifices, eq. (4), regularised near zero pressure drop (Simscape / Modelica):
       ``q = c a dP / (dP^2 + p_cr^2)^(1/4)``, ``c = C a_max sqrt(2/rho)``, ``a`` the opening.
     * Main valves mapped from the spool by eq. (3). The effective opening of each open valve is
-      ``w_d * (g + (1 - g) min(1, w_d / knee))`` where ``w_d`` is the spool stroke beyond the dead
-      zone (rescaled to [0, 1]) and ``g = flow_gain``: the delivered flow is ``g`` times nominal at
-      tiny openings and ramps linearly to nominal at ``flow_gain_knee``.
+      ``w_d * gain(w_d)`` where ``w_d`` is the spool stroke beyond the dead zone (rescaled to
+      [0, 1]) and ``gain`` is piecewise linear through ``(0, flow_gain)``,
+      ``(flow_gain_knee, flow_gain_at_knee)`` and ``(1, 1)``: the delivered flow is
+      ``flow_gain`` times nominal at tiny openings (metering notches, compensated overlap) and
+      reaches the data-sheet law at full stroke. With ``flow_gain_at_knee = 1`` this is a ramp
+      from ``g`` to nominal at the knee.
     * Constant pump flow ``Q``; bleed orifice ``c_b u_b``; pump, head and rod reliefs open
       linearly between the set pressure and set + ``relief_override`` (where each passes ``Q``);
       the load-holding check valve sits in series with the P-port of the spool and opens above
@@ -38,7 +41,12 @@ Model (SI units)
     * Mechanics, eq. (10b): ``M dv/dt = A_h P_h - A_r P_r + f_r + g - B v - friction(v)``, with
       optional Coulomb + Stribeck friction (smoothed sign), stiff penalty end stops at ``p = 0``
       and ``p = stroke``, and a unilateral environment at ``contact_position``:
-      ``f_r = -max(0, K_r d + B_r dd/dt)`` for ``d = p - p_0 > 0``, else 0 (it never pulls).
+      ``f_r = -max(0, K_r d + B_r dd/dt + K_m (d - z))`` for ``d = p - p_0 > 0``, else 0 (it
+      never pulls). The optional relaxing branch (``K_m``, a spring in series with a damper of
+      time constant ``tau_m``: ``dz/dt = (max(d, 0) - z) / tau_m``) makes a rubber stiffer in
+      fast motion than statically, its force relaxing away at rest (standard linear solid).
+    * Pressure sensors: an optional first-order lag ``pressure_sensor_time_constant`` (sensor,
+      amplifier, anti-alias filter) between the chamber pressures and ``measure()``.
     * Spool: second-order lag ``x'' = w_n^2 (u(t - transport_delay) - x) - 2 zeta w_n x'``,
       limited to [-1, 1].
 
@@ -147,6 +155,9 @@ class PlantParams:
       step) to study it.
     * environment: rubber ``K_r = 5e5 N/m`` [paper], ``B_r = 500 N s/m`` (within the 300-1000 N s/m
       of the design note); steel ``1e6 N/m`` effective [design note], 500 N s/m [assumption].
+      No relaxing branch by default (``environment_relaxation_stiffness`` 0).
+    * ``pressure_sensor_time_constant`` 0: the transducers' own response (~1 ms) is far faster
+      than the 10 ms control period [assumption].
     * end stops 1e8 N/m, 5e4 N s/m (about critical damping of 6 kg) [assumption].
     * pressure noise 2 kPa std [assumption]; encoder 5 um [paper Sec. 5.1].
     * ``initial_head_pressure`` 0.3 MPa, with the rod pressure set for zero hydraulic force
@@ -194,8 +205,11 @@ class PlantParams:
                                    0.0, 0.5, lo_open=False)
     flow_gain: float = param(0.3, 'flow-gain ratio g at small openings', '1', 1e-3, 1.0,
                              lo_open=False)
-    flow_gain_knee: float = param(1.0, 'opening at which the flow gain reaches 1', '1',
+    flow_gain_knee: float = param(1.0, 'opening at which the flow gain reaches flow_gain_at_knee',
+                                  '1',
                                   1e-3, 1.0, lo_open=False)
+    flow_gain_at_knee: float = param(1.0, 'flow-gain ratio at the knee (then linear to 1 at full '
+                                     'opening)', '1', 1e-3, 1.0, lo_open=False)
     transport_delay: float = param(0.02, 'transport delay of the command inside the plant',
                                    's', 0.0, 10.0, lo_open=False)
     coulomb_friction: float = param(50.0, 'Coulomb friction force', 'N', 0.0, 1e5,
@@ -212,6 +226,12 @@ class PlantParams:
                                          lo_open=False)
     environment_damping: float = param(500.0, 'contact damping B_r', 'N s/m', 0.0, 1e7,
                                        lo_open=False)
+    environment_relaxation_stiffness: float = param(
+        0.0, 'stiffness of the relaxing (Maxwell) branch of the contact', 'N/m', 0.0, 1e10,
+        lo_open=False)
+    environment_relaxation_time: float = param(
+        0.2, 'relaxation time of that branch (its damping / its stiffness)', 's', 1e-3, 100.0,
+        lo_open=False)
     end_stop_stiffness: float = param(1e8, 'stiffness of the end stops', 'N/m', 1e3, 1e11,
                                       lo_open=False)
     end_stop_damping: float = param(5e4, 'damping of the end stops', 'N s/m', 0.0, 1e8,
@@ -222,6 +242,9 @@ class PlantParams:
                                       lo_open=False)
     noise_seed: int = param(0, 'seed of the sensor-noise generator', '', 0, 2 ** 63 - 1,
                             lo_open=False)
+    pressure_sensor_time_constant: float = param(
+        0.0, 'time constant of the pressure sensors (first-order lag; 0: none)', 's', 0.0, 0.1,
+        lo_open=False)
     encoder_resolution: float = param(5e-6, 'encoder resolution', 'm', 1e-9, 1e-2,
                                       lo_open=False)
     initial_head_pressure: float = param(3e5, 'head pressure at t = 0 (rod pressure balances '
@@ -266,15 +289,19 @@ class PlantParams:
         Return the preset ``name`` (a key of ``PRESETS``) on ``environment``.
 
         ``environment`` (a key of ``ENVIRONMENTS``) sets the contact stiffness and damping,
-        then the preset's own values apply, then ``overrides`` replace any field.
+        then the preset's own values apply (its optional ``'environments'`` entry holds values
+        for one environment only, e.g. the rubber's damping), then ``overrides`` replace any
+        field.
         """
         if not isinstance(name, str) or name not in PRESETS:
             raise ValueError(f'name must be one of {tuple(PRESETS)}, got {name!r}')
         if not isinstance(environment, str) or environment not in ENVIRONMENTS:
             raise ValueError(
                 f'environment must be one of {tuple(ENVIRONMENTS)}, got {environment!r}')
-        values = {'environment': environment, **ENVIRONMENTS[environment], **PRESETS[name],
-                  **overrides}
+        preset = dict(PRESETS[name])
+        per_environment = preset.pop('environments', {}).get(environment, {})
+        values = {'environment': environment, **ENVIRONMENTS[environment], **preset,
+                  **per_environment, **overrides}
         return cls(**values)
 
     def replace(self, **changes):
@@ -316,7 +343,7 @@ class Truth(NamedTuple):
 
 
 STATE_NAMES = ('pump_pressure', 'head_pressure', 'rod_pressure', 'position', 'velocity',
-               'spool', 'spool_rate')
+               'spool', 'spool_rate', 'relaxation_displacement')
 
 
 class HydraulicPlant:
@@ -350,6 +377,7 @@ class HydraulicPlant:
         self._dz = pp.spool_dead_zone
         self._g = pp.flow_gain
         self._knee = pp.flow_gain_knee
+        self._gk = pp.flow_gain_at_knee
         self._M = pp.mass
         self._B = pp.viscosity
         self._stroke = pp.stroke
@@ -360,6 +388,9 @@ class HydraulicPlant:
         self._p0 = pp.contact_position
         self._Kr = pp.environment_stiffness
         self._Br = pp.environment_damping
+        self._Km = pp.environment_relaxation_stiffness
+        self._tau_m = pp.environment_relaxation_time
+        self._tau_s = pp.pressure_sensor_time_constant
         self._Ks = pp.end_stop_stiffness
         self._Bs = pp.end_stop_damping
         self._gext = pp.external_force
@@ -384,6 +415,9 @@ class HydraulicPlant:
         self._ph = float(pp.initial_head_pressure)
         self._pr = self._ph * self._Ah / self._Ar
         self._ps = self._standby_pump_pressure()
+        self._ph_s = self._ph           # what the (lagging) pressure sensors read
+        self._pr_s = self._pr
+        self._z = 0.0                   # displacement of the relaxing branch's damper
         self._hrel = False
         self._rrel = False
         self._history = deque([(-math.inf, 0.0)])
@@ -439,20 +473,32 @@ class HydraulicPlant:
         n = max(1, math.ceil(duration / self._h - 1e-9))
         h = duration / n
         step = self._step
-        for _ in range(n):
-            step(h, cmd)
+        if self._tau_s > 0.0:
+            # Sensor lag, exact for a pressure held over the step.
+            a = -math.expm1(-h / self._tau_s)
+            for _ in range(n):
+                step(h, cmd)
+                self._ph_s += a * (self._ph - self._ph_s)
+                self._pr_s += a * (self._pr - self._pr_s)
+        else:
+            for _ in range(n):
+                step(h, cmd)
 
     def measure(self):
         """Return the sensor values (gauge pressures with seeded noise, quantised encoder)."""
         res = self.params.encoder_resolution
         # Incremental encoder: the count of whole resolution steps passed (floor), 0 at p = 0.
         pos = math.floor(self._p / res + 1e-9) * res
-        return Measurement(self._t, self._ph + self._noise[0], self._pr + self._noise[1], pos)
+        if self._tau_s > 0.0:
+            ph, pr = self._ph_s, self._pr_s
+        else:
+            ph, pr = self._ph, self._pr
+        return Measurement(self._t, ph + self._noise[0], pr + self._noise[1], pos)
 
     def truth(self):
         """Return the ground truth: forces, motion, spool, pressures and the relief flag."""
         f = self._Ah * self._ph - self._Ar * self._pr
-        fc = self._contact_force(self._p, self._v)
+        fc = self._contact_force(self._p, self._v, self._z)
         f_hm = self._Ah * self._PhM
         f_rm = self._Ar * self._PrM
         at_relief = self._hrel or self._rrel or f >= f_hm or f <= -f_rm
@@ -460,8 +506,12 @@ class HydraulicPlant:
                      self._x, self._ps, self._ph, self._pr, bool(at_relief))
 
     def state(self):
-        """Return the continuous state as a tuple ordered as ``STATE_NAMES``."""
-        return (self._ps, self._ph, self._pr, self._p, self._v, self._x, self._xd)
+        """
+        Return the continuous state as a tuple ordered as ``STATE_NAMES``.
+
+        The pressure sensors' lag states are part of the sensors, not of the plant: not here.
+        """
+        return (self._ps, self._ph, self._pr, self._p, self._v, self._x, self._xd, self._z)
 
     def derivatives(self, state, u):
         """
@@ -471,17 +521,18 @@ class HydraulicPlant:
         what is not an ODE: the transport delay (``u`` is the delayed command), the spool limits
         and the projection of the make-ups (a smooth scenario stays inside them).
         """
-        ps, ph, pr, p, v, x, xd = (float(s) for s in state)
+        ps, ph, pr, p, v, x, xd, z = (float(s) for s in state)
         fl = self._flows(ps, ph, pr, self._opening(x), x)
         qs, qh, qr = fl[0], fl[1], fl[2]
         vh, vr = self._volumes(p)
         dps = qs / (self._Vs * self._dpsi(ps))
         dph = (qh - self._Ah * v) / (vh * self._dpsi(ph))
         dpr = (qr + self._Ar * v) / (vr * self._dpsi(pr))
-        force, _ = self._mech_force(ph, pr, p, v, 0.0)
+        force, _ = self._mech_force(ph, pr, p, v, 0.0, z)
         dv = force / self._M
         dxd = self._wn * self._wn * (u - x) - 2.0 * self._zeta * self._wn * xd
-        return (dps, dph, dpr, v, dv, xd, dxd)
+        dz = (max(p - self._p0, 0.0) - z) / self._tau_m
+        return (dps, dph, dpr, v, dv, xd, dxd, dz)
 
     # ------------------------------------------------------------------ model pieces
     def _draw_noise(self):
@@ -532,7 +583,12 @@ class HydraulicPlant:
         if w <= dz:
             return 0.0
         wd = (w - dz) / (1.0 - dz)
-        return wd * (self._g + (1.0 - self._g) * min(1.0, wd / self._knee))
+        knee = self._knee
+        if wd <= knee:
+            return wd * (self._g + (self._gk - self._g) * wd / knee)
+        if knee >= 1.0:
+            return wd * self._gk
+        return wd * (self._gk + (1.0 - self._gk) * (wd - knee) / (1.0 - knee))
 
     def _flows(self, ps, ph, pr, a, x):
         """
@@ -613,26 +669,36 @@ class HydraulicPlant:
         return (q_s, q_h, q_r, g_ss + g_ph + g_pr, g_hh + g_ph, g_rr + g_pr, g_ph, g_pr,
                 h_open, r_open)
 
-    def _contact_force(self, p, v):
+    def _contact_force(self, p, v, z):
         # Unilateral environment of eq. (14)/Remark 5: pushes back, never pulls.
         if not self._env:
             return 0.0
         d = p - self._p0
         if d <= 0.0:
             return 0.0
-        return max(0.0, self._Kr * d + self._Br * v)
+        return max(0.0, self._Kr * d + self._Br * v + self._Km * (d - z))
 
-    def _mech_force(self, ph, pr, p, v, h):
-        """Net force of eq. (10b) on the mass and its derivative wrt v along p = p_k + h v."""
+    def _mech_force(self, ph, pr, p, v, h, z):
+        """
+        Net force of eq. (10b) on the mass and its derivative wrt v along p = p_k + h v.
+
+        ``z`` is the relaxing branch's damper displacement at the start of the step; its
+        backward-Euler update ``z' = (z + (h / tau) d) / (1 + h / tau)`` makes the branch a
+        spring ``K_m / (1 + h / tau)`` about ``z`` within the step (``h = 0``: the ODE).
+        """
         force = self._Ah * ph - self._Ar * pr + self._gext - self._B * v
         dfdv = -self._B
         if self._env:
             d = p - self._p0
             if d > 0.0:
                 fc = self._Kr * d + self._Br * v
+                km = 0.0
+                if self._Km > 0.0:
+                    km = self._Km / (1.0 + h / self._tau_m)
+                    fc += km * (d - z)
                 if fc > 0.0:
                     force -= fc
-                    dfdv -= self._Kr * h + self._Br
+                    dfdv -= (self._Kr + km) * h + self._Br
         if p < 0.0:
             fs = -self._Ks * p - self._Bs * v
             if fs > 0.0:
@@ -672,7 +738,7 @@ class HydraulicPlant:
         a = self._opening(x)
 
         # Pressures and velocity: Newton on the backward-Euler residuals.
-        ps0, ph0, pr0, p0, v0 = self._ps, self._ph, self._pr, self._p, self._v
+        ps0, ph0, pr0, p0, v0, z0 = self._ps, self._ph, self._pr, self._p, self._v, self._z
         psi = self._psi
         dpsi = self._dpsi
         psi_s0, psi_h0, psi_r0 = psi(ps0), psi(ph0), psi(pr0)
@@ -685,7 +751,7 @@ class HydraulicPlant:
             vh, vr = self._volumes(p)
             (q_s, q_h, q_r, g_ss, g_hh, g_rr, g_ph, g_pr, h_open, r_open) = self._flows(
                 ps, ph, pr, a, x)
-            force, dfdv = self._mech_force(ph, pr, p, v, h)
+            force, dfdv = self._mech_force(ph, pr, p, v, h, z0)
             r_s = vs_h * (psi(ps) - psi_s0) - q_s
             r_h = vh / h * (psi(ph) - psi_h0) - q_h + ah * v
             r_r = vr / h * (psi(pr) - psi_r0) - q_r - ar * v
@@ -721,5 +787,8 @@ class HydraulicPlant:
         self._pr = pr if pr > 0.0 else 0.0
         self._v = v
         self._p = p0 + h * v
+        if self._Km > 0.0:
+            a = h / self._tau_m
+            self._z = (z0 + a * max(self._p - self._p0, 0.0)) / (1.0 + a)
         self._hrel = h_open
         self._rrel = r_open

@@ -168,17 +168,25 @@ def metrics_table(experiment, results):
     return markdown_table(head, rows)
 
 
-def write_report(out_dir, experiments_results, wall_time):
-    """Write ``report.md`` with every experiment's table, the paper's claim and its plot."""
+def write_report(out_dir, experiments_results, wall_time, preset='paper_lab', scorecard=False):
+    """
+    Write ``report.md`` with every experiment's table, the paper's claim and its plot.
+
+    ``scorecard`` adds a link to ``scorecard.md`` (written beside it by the caller).
+    """
     out_dir = Path(out_dir)
     lines = ['# Simulated experiments E0-E5', '',
-             'Offline closed-loop runs of `config/scenarios/E*.yaml` against the `paper_lab`',
+             'Offline closed-loop runs of `config/scenarios/E*.yaml` against the '
+             f'`{preset}`',
              'plant preset (one preset for all experiments). Metrics per '
-             '`hydro_force_control/metrics.py`:',
+             '`hydro_force_control/study/metrics.py`:',
              'settling into max(5 % of the step, 10 N) and staying there over the last 2 s of',
              'each plateau; steady values over those last 2 s; "oscillation" is half the',
-             'peak-to-peak force there.', '',
-             f'Total wall time: {wall_time:.1f} s.', '']
+             'peak-to-peak force there.', '']
+    if scorecard:
+        lines += ['Every claim of the paper about these experiments, with what was measured: '
+                  '[scorecard.md](scorecard.md).', '']
+    lines += [f'Total wall time: {wall_time:.1f} s.', '']
     for experiment, results in experiments_results:
         simulated = sum(r.scenario.duration for r in results)
         lines += [f'## {experiment.id}: {experiment.title}', '',

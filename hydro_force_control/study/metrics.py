@@ -7,6 +7,12 @@ error, bias, oscillation half-amplitude and dominant frequency. Over the run: co
 fraction of time at a relief limit, fraction of cycles where the stabilizer's projection was
 active, max |v|. For a chirp target: per-cycle gain and phase from a least-squares sine fit.
 Forces are the measured hydraulic force ``f`` (what the controller regulates) unless stated.
+
+:func:`step_responses` reads each step the way one reads a plot of it (the scorecard's claims
+use it): the error after the software deadtime has passed (before it nothing can react), when the
+force first reaches the target, how far it swings about the target afterwards, and how often it
+crosses from one side of the settling band to the other (an oscillation about the target crosses
+it; a creep towards it never does).
 """
 
 from dataclasses import asdict, dataclass
@@ -33,6 +39,32 @@ class Plateau:
     steady_bias: float
     oscillation: float       # half of peak-to-peak in the steady window
     frequency: float         # dominant oscillation frequency in the steady window (nan if flat)
+
+
+@dataclass(frozen=True)
+class StepResponse:
+    """
+    How one plateau's force responds to the step that starts it (N, s, Hz).
+
+    ``error_rms``: RMS of ``f - f_d`` from ``start + deadtime`` to the plateau's end (the error
+    once a response is possible). ``reach_time``: time after ``start`` at which the force first
+    reaches the target (nan if it never does). ``swing_rms``: RMS of ``f - f_d`` from then on
+    (0 if never reached): the size of an oscillation about the target. ``flips``: how often the
+    error moves from one side of the settling band ``max(5 % of |step|, 10 N)`` to the other
+    (an overshoot beyond the band is one flip, each later half-cycle one more).
+    ``flip_frequency``: ``(flips - 1) / 2`` cycles over the time from the first to the last
+    flip (nan with fewer than 3 flips, too few to call it an oscillation).
+    """
+
+    start: float
+    end: float
+    target: float
+    step: float
+    error_rms: float
+    reach_time: float
+    swing_rms: float
+    flips: int
+    flip_frequency: float
 
 
 def _plateaus(trace, scenario):
@@ -106,6 +138,40 @@ def plateau_metrics(trace, scenario):
             steady_bias=float(np.mean(e_s)), oscillation=float(np.ptp(f[steady]) / 2.0),
             frequency=dominant_frequency(t[steady], f[steady])))
     return result
+
+
+def step_responses(trace, scenario):
+    """
+    Return a :class:`StepResponse` per constant-target plateau after the start (steps only).
+
+    The deadtime skipped before ``error_rms`` is the scenario's software deadtime.
+    """
+    out = []
+    deadtime = scenario.deadtime
+    for p in plateau_metrics(trace, scenario):
+        mask = (trace.t >= p.start - 1e-9) & (trace.t < p.end - 1e-9)
+        t, err = trace.t[mask], trace.f[mask] - p.target
+        late = t >= p.start + deadtime - 1e-9
+        error_rms = float(np.sqrt(np.mean(err[late] ** 2))) if late.any() else math.nan
+        side0 = -math.copysign(1.0, p.step) if abs(p.step) > 1e-9 else math.copysign(1.0, err[0])
+        reached = np.nonzero(err * side0 <= 0.0)[0]
+        if len(reached):
+            reach_time = float(t[reached[0]] - p.start)
+            swing = float(np.sqrt(np.mean(err[reached[0]:] ** 2)))
+        else:
+            reach_time, swing = math.nan, 0.0
+        band = max(BAND_FRACTION * abs(p.step), BAND_MIN)
+        side, flip_times = side0, []
+        for ti, e in zip(t, err):
+            if e * side < -band:          # beyond the band on the other side
+                side = -side
+                flip_times.append(float(ti))
+        flips = len(flip_times)
+        frequency = ((flips - 1) / 2.0 / (flip_times[-1] - flip_times[0])
+                     if flips >= 3 and flip_times[-1] > flip_times[0] else math.nan)
+        out.append(StepResponse(p.start, p.end, p.target, p.step, error_rms, reach_time, swing,
+                                flips, frequency))
+    return out
 
 
 def contact_losses(trace, scenario):

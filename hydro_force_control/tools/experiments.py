@@ -1,9 +1,11 @@
 """
-``experiments``: run the paper's experiments E0-E5 in simulation, or ``experiments compare``.
+``experiments``: the paper's experiments E0-E5 in simulation, ``compare`` and ``calibrate``.
 
 ``python -m hydro_force_control.tools.experiments all --out DIR`` (console script
-``experiments``) writes one plot per experiment, the metrics tables and ``report.md``;
-``experiments compare ...`` runs the controller comparison (``study.compare``).
+``experiments``) writes one plot per experiment, the metrics tables, ``report.md`` and (when every
+experiment ran) ``scorecard.md``, the paper's claims with what was measured;
+``experiments compare ...`` runs the controller comparison (``study.compare``) and
+``experiments calibrate ...`` the plant calibration search (``study.calibrate``).
 """
 
 import argparse
@@ -13,10 +15,11 @@ import sys
 import time
 
 from hydro_force_control.sim.plant import PRESETS
-from hydro_force_control.study import compare
+from hydro_force_control.study import calibrate, compare
 from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
                                                    load_experiment, metrics_table, plot_experiment,
                                                    run_experiment, with_plant_preset, write_report)
+from hydro_force_control.study.scorecard import score, summary, write_scorecard
 from hydro_force_control.text import one_of
 
 
@@ -25,8 +28,11 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ['compare']:
         return compare.main(argv[1:])
+    if argv[:1] == ['calibrate']:
+        return calibrate.main(argv[1:])
     parser = argparse.ArgumentParser(
-        prog='experiments', description='Run the paper experiments E0-E5 in simulation.')
+        prog='experiments', description='Run the paper experiments E0-E5 in simulation '
+        '(or "experiments compare -h", "experiments calibrate -h").')
     parser.add_argument('ids', nargs='*', default=['all'],
                         help='experiment ids (E0 .. E5) or "all" (default)')
     parser.add_argument('--out', default='out/experiments', help='output directory')
@@ -70,8 +76,16 @@ def main(argv=None):
         print(metrics_table(experiment, results))
         done.append((experiment, results))
     wall = time.perf_counter() - t0
-    write_report(out, done, wall)
-    print(f'\nwrote {out / "report.md"} and {len(done)} plots in {wall:.1f} s')
+    preset = args.preset or 'paper_lab'
+    claims = score({e.id: results for e, results in done})
+    write_report(out, done, wall, preset=preset, scorecard=bool(claims))
+    wrote = f'{out / "report.md"} and {len(done)} plots'
+    if claims:
+        path = write_scorecard(out, claims, preset=preset)
+        held, total, _ = summary(claims)
+        print(f'\nscorecard: {held} of {total} claims hold')
+        wrote += f' and {path}'
+    print(f'\nwrote {wrote} in {wall:.1f} s')
     return 0
 
 

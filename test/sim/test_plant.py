@@ -57,6 +57,10 @@ def run_profile(plant, profile, period=0.01):
     ('initial_head_pressure', 3.0e6),
     ('encoder_resolution', 0.0),
     ('actuator', 'table1'),
+    ('pressure_sensor_time_constant', -1e-3),
+    ('environment_relaxation_time', 0.0),
+    ('environment_relaxation_stiffness', -1.0),
+    ('flow_gain_at_knee', 0.0),
 ])
 def test_validation_error_names_the_field(name, value):
     with pytest.raises(ValueError, match=f'^{name} must'):
@@ -370,16 +374,20 @@ def test_step_refinement_changes_the_contact_force_trace_little(environment):
     assert 1.5 < d_default / d_fine < 3.0
 
 
-def test_agrees_with_a_stiff_reference_solver():
+@pytest.mark.parametrize('relaxation', [0.0, 3e5])
+def test_agrees_with_a_stiff_reference_solver(relaxation):
     # Smooth configuration: no transport delay (not an ODE), no friction, spool inside its limits;
-    # entrained air on, so derivatives() and the stepper must agree on the air model.
+    # entrained air on, so derivatives() and the stepper must agree on the air model (and, with
+    # a relaxing branch in the rubber, on its law and its backward-Euler update).
     params = PlantParams.preset('ideal', environment='rubber', transport_delay=0.0,
-                                air_fraction=0.005)
+                                air_fraction=0.005,
+                                environment_relaxation_stiffness=relaxation,
+                                environment_relaxation_time=0.05)
     segments = [(0.06, 0.1), (0.01, 0.1), (-0.005, 0.1)]
     ref_plant = HydraulicPlant(params)
     y = np.array(ref_plant.state())
     reference = []
-    atol = [1e-2, 1e-2, 1e-2, 1e-10, 1e-9, 1e-9, 1e-7]
+    atol = [1e-2, 1e-2, 1e-2, 1e-10, 1e-9, 1e-9, 1e-7, 1e-10]
     for u, duration in segments:
         for _ in range(round(duration / 0.01)):
             sol = solve_ivp(lambda t, s: ref_plant.derivatives(s, u), (0.0, 0.01), y,
@@ -490,6 +498,97 @@ def test_closed_valve_stiffness_matches_eq7_with_entrained_air(preset):
     t = plant.truth()
     assert t.position - p_init == pytest.approx(20.0 / w, rel=0.03)
     assert t.hydraulic_force == pytest.approx(-20.0, abs=0.05)
+
+
+def test_per_environment_preset_values_apply_on_their_environment_only(monkeypatch):
+    monkeypatch.setitem(plant_module.PRESETS, 'test_rig', {
+        'flow_gain': 0.4,
+        'environments': {'rubber': {'environment_damping': 1500.0},
+                         'steel': {'environment_stiffness': 9e5}}})
+    rubber = PlantParams.preset('test_rig')
+    steel = PlantParams.preset('test_rig', environment='steel')
+    assert rubber.environment_damping == 1500.0 and rubber.environment_stiffness == 5e5
+    assert steel.environment_damping == 500.0 and steel.environment_stiffness == 9e5
+    assert rubber.flow_gain == steel.flow_gain == 0.4
+    assert PlantParams.preset('test_rig', environment_damping=700.0).environment_damping == 700.0
+    assert plant_module.PRESETS['test_rig']['environments']['rubber']   # not consumed
+
+
+def test_pressure_sensors_lag_the_chamber_pressures_by_their_time_constant():
+    # A valve step pressurises the chambers within milliseconds; a 5 ms sensor reports the
+    # first-order lagged pressure (exact per internal step), the ideal sensor the pressure itself.
+    tau = 0.005
+    base = PlantParams.preset('paper_lab', pressure_noise_std=0.0)
+    lagging = HydraulicPlant(base.replace(pressure_sensor_time_constant=tau))
+    ideal = HydraulicPlant(base)
+    h = base.internal_step
+    a = -math.expm1(-h / tau)
+    expected_h, expected_r = lagging.measure().head_pressure, lagging.measure().rod_pressure
+    largest_lag = 0.0
+    for k in range(200):
+        u = 0.05 if k < 100 else -0.05
+        lagging.advance(u, h)
+        ideal.advance(u, h)
+        truth = lagging.truth()
+        expected_h += a * (truth.head_pressure - expected_h)
+        expected_r += a * (truth.rod_pressure - expected_r)
+        m = lagging.measure()
+        assert m.head_pressure == pytest.approx(expected_h, abs=1e-6)
+        assert m.rod_pressure == pytest.approx(expected_r, abs=1e-6)
+        assert ideal.measure().head_pressure == ideal.truth().head_pressure
+        largest_lag = max(largest_lag, abs(m.head_pressure - truth.head_pressure))
+    assert largest_lag > 1e4           # the step moved the pressure faster than the sensor
+
+
+def test_relaxing_rubber_is_stiffer_at_first_then_relaxes_to_its_static_stiffness():
+    """
+    A Maxwell branch ``K_m`` / ``tau`` in parallel with the rubber's ``K_r``.
+
+    The rod starts 1 mm into the block (just compressed, the branch unrelaxed) with the valve
+    closed and is pushed back by the block against the oil. The contact force starts at
+    ``(K_r + K_m) d``; along the motion the branch force is ``K_m (d - z)`` with
+    ``z' = (d - z) / tau``, integrated here exactly for ``d`` linear between samples; at rest it
+    has relaxed and the block is as stiff as its static ``K_r``.
+    """
+    k_m, tau, h = 4e5, 0.1, 1e-4
+    params = PlantParams.preset('paper_lab', pressure_noise_std=0.0, coulomb_friction=0.0,
+                                stribeck_friction=0.0, environment_damping=0.0,
+                                environment_relaxation_stiffness=k_m,
+                                environment_relaxation_time=tau, internal_step=h)
+    params = params.replace(initial_position=params.contact_position + 1e-3)
+    plant = HydraulicPlant(params)
+    k_r, p0 = params.environment_stiffness, params.contact_position
+    assert plant.truth().contact_force == pytest.approx((k_r + k_m) * 1e-3)
+    d0, z = 1e-3, 0.0
+    for _ in range(round(1.0 / h)):
+        plant.advance(0.0, h)
+        t = plant.truth()
+        d1 = t.position - p0
+        slope = (d1 - d0) / h
+        z = d1 - tau * slope + (z - d0 + tau * slope) * math.exp(-h / tau)
+        d0 = d1
+        assert t.contact_force == pytest.approx(k_r * d1 + k_m * (d1 - z),
+                                                abs=2e-3 * k_m * 1e-3)
+    assert d1 < 0.9e-3                          # the block pushed the rod back on the oil
+    assert abs(d1 - z) < 1e-3 * d1              # relaxed after 10 tau
+    assert t.contact_force == pytest.approx(k_r * d1, rel=1e-3)
+
+
+def test_flow_gain_curve_passes_through_the_knee():
+    # Piecewise-linear gain of the opening: g at 0, flow_gain_at_knee at the knee, 1 at full.
+    def speed(u, **kw):
+        params = PlantParams.preset('ideal', environment='free', transport_delay=0.0,
+                                    initial_position=0.05, **kw)
+        plant = HydraulicPlant(params)
+        plant.advance(u, 0.4)
+        return plant.truth().velocity
+
+    curve = {'flow_gain': 0.4, 'flow_gain_knee': 0.01, 'flow_gain_at_knee': 0.8}
+    for u, gain in ((0.005, 0.6), (0.01, 0.8), (0.02, 0.8 + 0.2 * 0.01 / 0.99)):
+        assert speed(u, **curve) == pytest.approx(speed(u) * gain, rel=0.01), u
+    # The default knee value 1 is the former law: g at 0, linear to 1 at the knee.
+    assert speed(0.02, flow_gain=0.4, flow_gain_knee=0.04) == pytest.approx(
+        speed(0.02) * 0.7, rel=0.01)
 
 
 def test_flow_gain_and_dead_zone_scale_small_openings():

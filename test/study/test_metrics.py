@@ -6,7 +6,8 @@ from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import Trace, TRACE_FIELDS
 from hydro_force_control.study.metrics import (chirp_cycles, contact_losses, dominant_frequency,
-                                               evaluate, onset_delays, plateau_metrics)
+                                               evaluate, onset_delays, plateau_metrics,
+                                               step_responses)
 from hydro_force_control.target import TargetProfile
 import numpy as np
 import pytest
@@ -138,3 +139,41 @@ def test_target_changes_after_the_end_of_a_shortened_run_make_no_plateau():
     m = evaluate(make_trace(t, np.full_like(t, 200.0), np.full_like(t, 200.0)), s)
     assert len(m['plateaus']) == 1 and m['plateaus'][0]['end'] == pytest.approx(4.0)
     assert m['steady_rms_max'] == 0.0
+
+
+def test_step_responses_read_delay_reach_swing_and_crossings():
+    # A 500 N step at 7 s with 0.3 s software deadtime: the force holds for 0.3 s, then rises
+    # to the target at 8 s and oscillates about it, 40 N at 2 Hz, decaying not at all.
+    s = step_scenario(deadtime=0.3)
+    t = np.arange(200, 1200) * T
+    f_d = np.where(t < 7.0, 200.0, 700.0)
+    rise = np.clip((t - 7.3) / 0.7, 0.0, 1.0)
+    f = np.where(t < 7.0, 200.0, 200.0 + 500.0 * rise
+                 + np.where(t >= 8.0, 40.0 * np.sin(2.0 * math.pi * 2.0 * (t - 8.0)), 0.0))
+    first, second = step_responses(make_trace(t, f, f_d), s)
+    assert first.flips == 0 and first.reach_time == 0.0 and first.swing_rms == 0.0
+    assert second.step == 500.0
+    assert second.reach_time == pytest.approx(1.0, abs=T)
+    assert second.swing_rms == pytest.approx(40.0 / math.sqrt(2.0), rel=0.02)
+    # Beyond the 25 N band on alternating sides: 2 flips per cycle over 4 s at 2 Hz.
+    assert second.flips == pytest.approx(16, abs=1)
+    assert second.flip_frequency == pytest.approx(2.0, rel=0.05)
+    # Error once a response is possible (from 7.3 s): the ramp and the ripple.
+    late = (t >= 7.3 - 1e-9) & (t < 12.0 - 1e-9)
+    expected = math.sqrt(np.mean((f[late] - 700.0) ** 2))
+    assert second.error_rms == pytest.approx(expected, rel=1e-9)
+
+
+def test_a_creep_that_never_reaches_the_target_has_no_swing_and_no_flips():
+    s = step_scenario()
+    t = np.arange(200, 1200) * T
+    f_d = np.where(t < 7.0, 200.0, 700.0)
+    f = np.where(t < 7.0, 200.0, 700.0 - 300.0 * np.exp(-(t - 7.0) / 10.0))   # slow creep
+    _, second = step_responses(make_trace(t, f, f_d), s)
+    assert math.isnan(second.reach_time) and second.swing_rms == 0.0
+    assert second.flips == 0 and math.isnan(second.flip_frequency)
+    # One overshoot beyond the band and back inside is a single flip, not an oscillation.
+    f2 = np.where(t < 7.0, 200.0, 700.0 + 100.0 * np.exp(-((t - 8.0) / 0.2) ** 2)
+                  - 500.0 * np.exp(-(t - 7.0) / 0.1))
+    _, overshoot = step_responses(make_trace(t, f2, f_d), s)
+    assert overshoot.flips == 1 and math.isnan(overshoot.flip_frequency)
