@@ -317,9 +317,12 @@ def _e3_1p2_no_divergence(runs):
 def _e3_1p2_larger_slower(runs):
     swing = {lab: _swing(runs, 'E3', lab) for lab in ('Td=0.3', 'Td=0.6', 'Td=1.2')}
     freq = {lab: _oscillation_frequency(runs, 'E3', lab) for lab in swing}
-    flips = _mean(s.flips for s in runs.big_steps('E3', 'Td=1.2'))
+    crossings = {lab: _mean(s.flips for s in runs.big_steps('E3', lab)) for lab in swing}
+    flips = crossings['Td=1.2']
     text = ('swing about the target ' + ', '.join(f'{lab[3:]}: {v:.0f} N'
                                                   for lab, v in swing.items())
+            + '; band crossings per step ' + ', '.join(f'{lab[3:]}: {v:.1f}'
+                                                       for lab, v in crossings.items())
             + '; oscillation ' + ', '.join(
                 f'{lab[3:]}: ' + ('none' if math.isnan(v) else f'{v:.2f} Hz')
                 for lab, v in freq.items()))

@@ -77,7 +77,9 @@ def main(argv=None):
         done.append((experiment, results))
     wall = time.perf_counter() - t0
     preset = args.preset or 'paper_lab'
-    claims = score({e.id: results for e, results in done})
+    # The claims compare experiments with each other: a scorecard needs every one of them.
+    ran = {e.id: results for e, results in done}
+    claims = score(ran) if set(ran) == set(EXPERIMENT_IDS) else []
     write_report(out, done, wall, preset=preset, scorecard=bool(claims))
     wrote = f'{out / "report.md"} and {len(done)} plots'
     if claims:

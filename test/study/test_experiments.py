@@ -240,11 +240,12 @@ def test_halving_the_plant_step_changes_the_e1_force_trace_by_under_1pct_of_the_
 # README's "known differences" lists the same). Each is a strict xfail: a change that makes it
 # hold shows up as XPASS and fails, so this list and the README have to follow.
 KNOWN_DIFFERENCES = {
-    'E1(c)': 'the 500 N steps settle in 0.13-0.19 s (rubber), 0.15-0.19 s (steel), not 0.5-1.0 s',
+    'E1(c)': 'the 500 N steps settle in 0.13-0.14 s (rubber) and 0.15-0.19 s (steel), not in '
+             '0.5-1.0 s',
     'E3(c)': 'at 0.6 s the first plateau keeps a 137 N bias after the first impact: steady RMS '
              '145 N',
-    'E3(f)': 'at 1.2 s the force creeps after the first impact instead of oscillating (fewer '
-             'than 3 band crossings per step)',
+    'E3(f)': 'at 1.2 s the force mostly creeps after the first impact (502 % overshoot): 1.3 '
+             'band crossings per step, not >= 3 (swing 29 N against 5 N and 12 N)',
     'E3(h)': 'the stabilizer at 0.3 s settles the 500 N steps in 1.90 s on average, B_x = 5e4 '
              'in 1.63 s',
     'E4(b)': 'with T_d = 0.6 s the smallest tracking error is at T^_d = 0.3 s (125 N; 155 N at '
@@ -269,7 +270,7 @@ def test_the_shipped_scorecard_is_the_one_the_experiments_give(scorecard):
     assert set(rows) == set(scorecard)
     for claim_id, r in scorecard.items():
         assert (rows[claim_id] == 'yes') == r.holds, claim_id
-        assert f'| {r.reading.measured} |' in text, claim_id
+        assert '| ' + r.reading.measured.replace('|', '\\|') + ' |' in text, claim_id
 
 
 def test_experiments_all_writes_the_scorecard_beside_the_report(tmp_path, capsys, monkeypatch,

@@ -117,3 +117,20 @@ def test_readme_known_differences_list_every_claim_the_shipped_scorecard_fails()
     section = readme[start:readme.index('\n## ', start)]
     missing = [c for c in failing_in_docs() if f'**{c}**' not in section]
     assert not missing, f'README known differences omit {missing}'
+
+
+def test_readme_scorecard_table_is_the_shipped_scorecard():
+    # The README shows the table of docs/experiments/scorecard.md (claim, reading, measured,
+    # holds); both come from the same `experiments all` run.
+    def rows(text, columns):
+        out = {}
+        for line in text.splitlines():
+            if re.match(r'^\| E\d\([a-z]\) \|', line):
+                cells = [c.strip() for c in re.split(r'(?<!\\)\|', line.strip().strip('|'))]
+                if len(cells) == columns:
+                    out[cells[0]] = (cells[-3], cells[-2], cells[-1])
+        return out
+    docs = rows((ROOT / 'docs' / 'experiments' / 'scorecard.md').read_text(), 5)
+    readme = rows((ROOT / 'README.md').read_text(), 4)
+    assert set(docs) == set(claim_ids())
+    assert readme == docs
