@@ -80,8 +80,9 @@ def test_the_guard_keeps_the_approach_out_of_the_retreat_branch(runs):
 
 
 @pytest.mark.xfail(strict=True, reason='study (paper_lab): time to 0.9 f_d of the guard with '
-                   'estimation is 2.3-3.0x that of eq. (36) at T_d = 0.3 s, 0.2 mm (1.7-2.1 s '
-                   'against 0.54-0.75 s); the physical floor of a peak <= 1.2 f_d is 1.0-1.6x')
+                   'estimation is 1.6-3.5x that of eq. (36) at T_d = 0.3 s, 0.2 mm (1.2-1.9 s '
+                   'against 0.54-0.75 s), 1.6-8.4x over all 24 cases; the physical floor of a '
+                   'peak <= 1.2 f_d is 0.85-1.6x here and above 1.5x in 15 of 24 cases')
 def test_time_to_0p9_f_d_at_most_1p5_times_that_of_eq_36(runs):
     results, _ = runs
     ref = nominal(results, REFERENCE)
@@ -169,3 +170,42 @@ def test_bad_command_lines_exit_2_with_one_line(tmp_path, capsys):
                              str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith('first-contact: error:') and "missing key 'preset'" in err[-1]
+
+
+def one_case(deadtime, environment, target, prior, gap=0.0002):
+    """Return the metrics of the recommended controller on one case, with and without prior."""
+    config = reduced_config(deadtimes=[deadtime], environments=[environment], targets=[target],
+                            gaps=[gap])
+    config['controllers'] = [c for c in config['controllers'] if c['label'] == RECOMMENDED]
+    config['priors'] = {prior[0]: [prior[1]]}
+    results = fc.run_cases(fc.build_cases(config), config, jobs=1)
+    by_prior = {c.prior: r.metrics for c, r in results.values()}
+    return by_prior[prior], by_prior[None]
+
+
+# Goals the full study misses, each on one of its cases (the numbers are the study's; the runs
+# are deterministic).
+@pytest.mark.xfail(strict=True, reason='study (paper_lab): from K^_r x4 the estimate needs '
+                   '2.0-4.3 s after contact in 9 of 24 runs, 2.36 s at T_d = 0.6 s on steel '
+                   '(200 N): the guard, 4x too careful, lets the force rise slowly above the '
+                   '60 N contact threshold')
+def test_stiffness_from_x4_within_2_s_at_0p6_s_on_steel():
+    m, _ = one_case(0.6, 'steel', 200.0, ('stiffness', 4.0))
+    assert m['k_converged'] <= fc.STIFFNESS_WITHIN
+
+
+@pytest.mark.xfail(strict=True, reason='study (paper_lab): from T^_d x2 the estimate needs '
+                   '3.3 s after the first motion at T_d = 1.2 s on steel (200 N, 0.2 mm), '
+                   '9.7-42 s in four 5 mm cases, where the free-motion reading sits at +15 %')
+def test_deadtime_from_x2_within_3_s_at_1p2_s_on_steel():
+    m, _ = one_case(1.2, 'steel', 200.0, ('deadtime', 2.0))
+    assert m['td_converged'] <= fc.DEADTIME_WITHIN
+
+
+@pytest.mark.xfail(strict=True, reason='study (paper_lab): with K^_r x0.25 the first impact '
+                   'reaches 2.2 f_d before the estimate is known, and the steady error is 1.6x '
+                   'that with the true value at T_d = 1.2 s on steel (200 N: 13.4 N against '
+                   '8.4 N); 12 of 96 runs with wrong priors miss the 1.5x')
+def test_steady_error_from_x0p25_within_1p5_times_at_1p2_s_on_steel():
+    m, true = one_case(1.2, 'steel', 200.0, ('stiffness', 0.25))
+    assert m['steady_rms'] <= fc.STEADY_RATIO_LIMIT * true['steady_rms']
