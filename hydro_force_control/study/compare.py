@@ -293,6 +293,13 @@ def verdict(results):
     lines = []
     paper_best = [w for w in winners if w[1][0][0].controller == PAPER_LABEL]
     lines.append(f'- `{PAPER_LABEL}` is best in {len(paper_best)} of {len(winners)} cases.')
+    # Its extensions (labels 'paper (36) + ...') aside: the paper's law against the baselines.
+    plain = sum(1 for _, ranked in winners
+                if [c for c, _ in ranked if not c.controller.startswith(PAPER_LABEL + ' +')][0]
+                .controller == PAPER_LABEL)
+    if plain != len(paper_best):
+        lines.append(f'- Without its extensions in the ranking, `{PAPER_LABEL}` is best in {plain} '
+                     f'of {len(winners)} cases.')
     score_name = {True: 'tracking RMS', False: 'steady RMS'}
 
     def fmt(cid, r):
@@ -309,12 +316,14 @@ def verdict(results):
     for label in [c for c in dict.fromkeys(c.controller for c, _ in results.values())
                   if c.startswith('paper (36)')]:
         near, misses = near_best(winners, label)
+        # The cases it misses, named while they are few.
+        listed = f" (not in: {'; '.join(misses)})" if 0 < len(misses) <= 6 else ''
         lines.append(f'- `{label}` is best or within {100 * NEAR_BEST:.0f} % of the best in '
-                     f'{near} of {len(winners)} cases'
-                     + (f" (not in: {'; '.join(misses)})" if misses else '') + '.')
+                     f'{near} of {len(winners)} cases{listed}.')
     losses = []
     for cid, ranked in winners:
-        if ranked[0][0].controller == PAPER_LABEL:
+        # Where a baseline beats (36); the paper's own variants are counted above.
+        if ranked[0][0].controller.startswith('paper'):
             continue
         paper = [r for c, r in ranked if c.controller == PAPER_LABEL]
         if not paper:
@@ -322,8 +331,7 @@ def verdict(results):
         losses.append(f'{_case_name(cid)}: `{ranked[0][0].controller}` '
                       f'({fmt(cid, ranked[0][1])}) vs `{PAPER_LABEL}` ({fmt(cid, paper[0])})')
     if losses:
-        lines.append(f'- Another controller than `{PAPER_LABEL}` wins: ' + '; '.join(losses)
-                     + '.')
+        lines.append('- A baseline wins: ' + '; '.join(losses) + '.')
     tally = {}
     for _, ranked in winners:
         tally[ranked[0][0].controller] = tally.get(ranked[0][0].controller, 0) + 1
