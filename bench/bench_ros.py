@@ -365,8 +365,10 @@ def bench_relay(executor, io, deadtime=0.3):
         counter = [0]
 
         def send():
+            # Unique values inside [-1, 1]: the relay clamps anything outside to +-1.
             counter[0] += 1
-            sent[float(counter[0])] = io.command(counter[0])
+            value = counter[0] * 1e-5
+            sent[value] = io.command(value)
         _spin(executor, RUN_SECONDS, PERIOD, send)
         _spin(executor, deadtime + 0.3)
     finally:

@@ -39,6 +39,8 @@ def _value_text(value, unit):
                 f'(n = {value["n"]}{extra})')
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return 'n/a'
+    if isinstance(value, int):
+        return f'{value}{unit}'
     return f'{value:.2f}{unit}'
 
 

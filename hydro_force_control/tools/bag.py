@@ -4,6 +4,8 @@ Record, play, replay, plot and export rosbag2 bags of the package's topics (no r
 Bags are rosbag2 directories (storage mcap, metadata version 9) that ``ros2 bag`` on a Jazzy
 install reads and plays; ``record`` and ``play`` are rclpy nodes, everything else is offline
 (:mod:`hydro_force_control.bag`). Usable as ``ros2 run hydro_force_control bag ...``.
+``record`` and ``play`` say on stderr what they do (the topics subscribed, progress every 5 s,
+an empty bag as a warning); the message counts go to stdout as JSON.
 
 Examples::
 
@@ -38,7 +40,8 @@ def _parser():
     g.add_argument('--topics', nargs='+', help="topics to record (default: the package's)")
     g.add_argument('-a', '--all', action='store_true', help='record every visible topic')
     r.add_argument('--duration', type=float, help='stop after this many seconds (wall)')
-    r.add_argument('--use-sim-time', action='store_true', help='timestamps from /clock')
+    r.add_argument('--use-sim-time', action='store_true',
+                   help='timestamps: the /clock time at reception (lockstep: simulated time)')
     r.add_argument('--params-node', default='/controller',
                    help="node whose parameters are stored with the bag ('' for none)")
     pl = sub.add_parser('play', help='publish a bag with its recorded timing and QoS')

@@ -460,9 +460,15 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
 def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             startup_timeout, progress, record, single_process):
     import rclpy
-    from hydro_force_control.ros.nodes.common import (add_to_executor, executor_kind,
-                                                      freeze_startup_objects, make_executor)
+    from hydro_force_control.ros.nodes.common import (add_to_executor, ConfigError,
+                                                      executor_kind, freeze_startup_objects,
+                                                      make_executor)
     from rclpy.context import Context
+    try:
+        # The lockstep graph's executor (common.executor_kind), also for this process's nodes.
+        kind = executor_kind(lockstep)
+    except ConfigError as e:
+        raise BringupError(str(e)) from None
     extra = None
     if scenario is not None:
         arguments['deadtime'] = repr(float(scenario.deadtime))
@@ -471,8 +477,6 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
         extra = scenario_params_files(scenario, directory, lockstep)
     context = Context()
     rclpy.init(context=context, args=[])
-    # The lockstep graph's executor (common.executor_kind), also for this process's recorder.
-    kind = executor_kind(lockstep)
     executor = make_executor(kind, context)
     recorder = Recorder(context, directory)
     add_to_executor(executor, kind, recorder.node)
