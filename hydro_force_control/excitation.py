@@ -22,8 +22,9 @@ deadtime, and nothing the run does depends on knowing the deadtime beforehand. P
    ``p_s - approach_margin``. The measured speeds of the pulses plan every later move.
 3. ``return``: up to three moves to ``p_s - approach_margin``.
 4. ``approach``: a small constant opening, scaled from the slowest measured pulse to move at
-   about ``approach_speed`` (raised by half whenever the rod stands still for ``max_wait``),
-   until the force rises ``contact_force`` above the free-space force; then the valve closes.
+   about ``approach_speed`` (raised by half whenever the rod stands still for ``max_wait``, up
+   to four times the planned opening; a rod still standing then stops the run), until the
+   force rises ``contact_force`` above the free-space force; then the valve closes.
    Beyond ``p_s + approach_travel`` without contact the run stops.
 5. ``steps``: press moves in contact to ``force_low``, ``force_high`` and their mean (within
    ``force_tolerance``, at most five moves each), each planned from the stiffness of the
@@ -35,9 +36,9 @@ deadtime, and nothing the run does depends on knowing the deadtime beforehand. P
 A force beyond ``force_guard`` (default 90 % of the head relief force) at any time stops the
 run with the valve closed (phase ``stopped``). The openings are small (``|u| <=
 amplitude_max``) and the moves short, so the run stays clear of the reliefs and, within
-``travel``, of the end stops. With the defaults it lasts about ``14 + 25 T_d`` s for a total
-deadtime ``T_d`` (about 22 s at 0.3 s, 31 s at 0.7 s; more on a soft environment, which needs
-longer presses). Plain Python, no ROS import.
+``travel``, of the end stops. With the options of ``config/scenarios/identify.yaml`` it lasts
+about ``11 + 38 T_d`` s for a total deadtime ``T_d`` (22 s at 0.3 s, 38 s at 0.7 s: 17-38 s
+over the random plants of docs/identify.md). Plain Python, no ROS import.
 """
 
 from collections import deque
@@ -273,8 +274,8 @@ class IdentificationExcitation:
         self.phase = 'approach'
         contact = yield from self._approach()
         if not contact:
-            self._stop(f'no contact within approach_travel {self.approach_travel:g} m of the '
-                       'start position')
+            self._stop(self.stop_reason or f'no contact within approach_travel '
+                       f'{self.approach_travel:g} m of the start position')
             yield from self._closed()
         p_contact = self._p
         self._detected = (self._p, self._f)
@@ -412,6 +413,9 @@ class IdentificationExcitation:
 
     def _approach(self):
         u, _ = self._opening_for(1.0, self.approach_speed)
+        # A rod that sticks gets more opening, but never more than four times the planned one
+        # (nor the smallest pulse's): once it breaks away it must not hit the block fast.
+        u_max = min(4.0 * u, self.amplitude_min)
         limit = self.p_start + self.approach_travel
         wait = self._n(self.max_wait)
         settle, window = self._n(self.still_time), self._n(1.0)
@@ -429,8 +433,12 @@ class IdentificationExcitation:
                 if self._p - start > self.still_speed * self.still_time:
                     moving, since = True, 0
                 elif since >= wait:
+                    if u >= u_max:
+                        self.stop_reason = (f'the rod does not move at the approach opening '
+                                            f'{u:.3g}')
+                        return False
                     # Standing still: a little more opening (stiction, a weak valve).
-                    u, since, start = min(self.amplitude_max, 1.5 * u), 0, self._p
+                    u, since, start = min(u_max, 1.5 * u), 0, self._p
             elif settle < since <= settle + window:
                 total += self._f
                 count += 1

@@ -190,3 +190,53 @@ def test_the_registry_lists_every_option_with_unit_and_description():
     assert entry.cls is IdentificationExcitation and entry.kind == 'excitation'
     assert dict(entry.options) == OPTIONS
     assert PHASES[0] == 'settle' and PHASES[-1] == 'stopped'
+
+
+class StickyRod:
+    """A kinematic rod: speed ``gain u`` after ``delay`` periods, none below ``stick``."""
+
+    def __init__(self, stick, gain=1.0, delay=5, contact=None, stiffness=5e5):
+        self.stick, self.gain, self.contact, self.stiffness = stick, gain, contact, stiffness
+        self.queue = [0.0] * delay
+        self.position = 0.1
+
+    def force(self):
+        if self.contact is None or self.position <= self.contact:
+            return 0.0
+        return self.stiffness * (self.position - self.contact)
+
+    def run(self, alg, cycles):
+        commands = []
+        for _ in range(cycles):
+            u = alg.step(self.force(), 0.0, 0.0, self.position)
+            commands.append(u)
+            self.queue.append(u)
+            applied = self.queue.pop(0)
+            if abs(applied) >= self.stick:
+                self.position += T * self.gain * applied
+        return commands
+
+
+def test_a_sticking_rod_gets_at_most_four_times_the_approach_opening_then_the_run_stops():
+    # The pulses (>= 0.01) move it, the approach's tiny opening does not: the opening grows
+    # by half per max_wait up to four times the planned one, and the run then stops.
+    alg = excitation(max_wait=0.5)
+    rod = StickyRod(stick=0.009)
+    commands = rod.run(alg, 6000)
+    assert alg.phase == 'stopped' and 'does not move at the approach opening' in \
+        alg.stop_reason
+    planned = alg.amplitude_min * alg.approach_speed / alg.speeds[alg.amplitude_min]
+    approach = [u for u in commands if 0.0 < u < alg.amplitude_min * 0.999]
+    assert approach and min(approach) == pytest.approx(planned)
+    assert max(approach) <= 4.0 * planned + 1e-15
+    assert commands[-1] == 0.0
+
+
+def test_on_a_kinematic_rod_the_run_reaches_the_press_steps_and_releases():
+    alg = excitation(max_wait=0.5)
+    rod = StickyRod(stick=0.0, contact=0.1003)
+    commands = rod.run(alg, 8000)
+    assert alg.phase == 'done' and commands[-1] == 0.0
+    forces = [f for _, f, _ in alg.points]
+    assert max(forces) > 650.0 and alg.stiffness == pytest.approx(5e5, rel=0.02)
+    assert alg.deadtime_bound == pytest.approx(5 * T, abs=2 * T)
