@@ -8,8 +8,10 @@ driving ``/clock``. rclpy is imported inside the functions, so the module import
 """
 
 import math
+import os
 from pathlib import Path
 import sys
+import threading
 import time
 
 from hydro_force_control.bag import BagError, CommandError, storage
@@ -22,6 +24,11 @@ PLAYER_NAME = 'bag_player'
 RECORD_DEPTH = 1000
 FLUSH_PERIOD = 1.0      # s of wall time between mcap chunk flushes (loss bound when killed)
 DISCOVERY_PERIOD = 0.1  # s between topic discovery passes
+PROGRESS_PERIOD = 5.0   # s of wall time between progress lines of record and play
+
+
+def _stderr(line):
+    print(line, file=sys.stderr, flush=True)
 
 
 # --------------------------------------------------------------------------- rclpy glue
@@ -69,6 +76,23 @@ def _hidden(topic):
     return any(part.startswith('_') for part in topic.split('/') if part)
 
 
+def make_executor(context):
+    """
+    Return the recorder's executor: the EventsExecutor, or the SingleThreadedExecutor.
+
+    The EventsExecutor runs callbacks in arrival order (what sim-time stamps rely on, see
+    :class:`BagRecorder`) at about a quarter of the CPU per message. The environment variable
+    ``HFC_EXECUTOR=single_threaded`` (the nodes' switch, ``ros.nodes.common``) picks the
+    other; the recorder has no subscription callback that takes the message info and no timer
+    that is reset, which rclpy 7.1.6's EventsExecutor gets wrong.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    if os.environ.get('HFC_EXECUTOR', '').strip().lower() == 'single_threaded':
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
 class BagRecorder:
     """
     An rclpy node that records topics into a :class:`storage.BagWriter` as raw CDR bytes.
@@ -76,18 +100,31 @@ class BagRecorder:
     Topics are subscribed once a publisher is discovered, with the type and RIHS01 hash the
     publishers announce and a QoS that matches all of them (reliable only if every publisher
     is); the publishers' QoS are stored as ``offered_qos_profiles``. Timestamps are the node
-    clock at reception (sim time with ``use_sim_time``). The controller's parameters are read
-    once with the ``get_parameters`` service of ``params_node``.
+    clock at reception, or with ``use_sim_time`` the ``/clock`` time at reception: the
+    recorder keeps its own ``/clock`` subscription (best effort, ``RECORD_DEPTH`` deep, made
+    before any other), so that on an executor that runs callbacks in arrival order (the
+    EventsExecutor, :func:`make_executor`) a message gets the time of the last ``/clock`` that
+    arrived before it, however far the recorder lags (rclpy's own ``/clock`` subscription is 1
+    deep: a lagging recorder would stamp queued messages with a later time). In lockstep that
+    is the step that published the message. The controller's parameters are read once with
+    the ``get_parameters`` service of ``params_node``.
     """
 
     def __init__(self, context, writer, topics=None, all_topics=False, use_sim_time=False,
-                 params_node='/controller', name=RECORDER_NAME):
+                 params_node='/controller', name=RECORDER_NAME, log=None):
         from rclpy.clock import Clock, ClockType
         from rclpy.node import Node
-        from rclpy.parameter import Parameter
-        self.node = Node(name, context=context, parameter_overrides=[
-            Parameter('use_sim_time', value=bool(use_sim_time))])
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock as ClockMsg
+        self.node = Node(name, context=context)
+        self.use_sim_time = bool(use_sim_time)
+        self._sim_ns = 0      # the /clock time (ns); 0 before the first, as rclpy's sim time
+        if self.use_sim_time:
+            self.node.create_subscription(
+                ClockMsg, '/clock', self._on_clock,
+                QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT))
         self.writer = writer
+        self.log = log or _stderr
         self.topics = None if all_topics else list(topics or interfaces.PACKAGE_TOPICS)
         self.counts = {}
         self.subscriptions = {}
@@ -118,8 +155,7 @@ class BagRecorder:
             if not storage.known_type(msgtype):
                 if self.topics is not None:
                     raise BagError(f'topic {topic} has unknown message type {msgtype}')
-                print(f'bag record: skipping {topic}: unknown message type {msgtype}',
-                      file=sys.stderr)
+                self.log(f'bag record: skipping {topic}: unknown message type {msgtype}')
                 self.skipped.add(topic)
                 continue
             cls = _message_class(msgtype)
@@ -129,13 +165,26 @@ class BagRecorder:
             self.writer.add_topic(topic, msgtype, [_qos_from_profile(q) for q in offered],
                                   rihs01)
             self.counts[topic] = 0
+            profile = _subscription_qos(offered)
             self.subscriptions[topic] = self.node.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_message(t, data),
-                _subscription_qos(offered), raw=True)
+                cls, topic, lambda data, t=topic: self._on_message(t, data), profile, raw=True)
+            self.log(f'bag record: subscribed to {topic} ({msgtype}, '
+                     f'{profile.reliability.name.lower().replace("_", " ")}, '
+                     f'{len(infos)} publisher{"s" if len(infos) != 1 else ""})')
         self._fetch_parameters()
 
+    def missing(self):
+        """Return the wanted topics not subscribed (no publisher seen), in order."""
+        if self.topics is None:
+            return []
+        return [t for t in self.topics if t not in self.subscriptions and t not in self.skipped]
+
+    def _on_clock(self, msg):
+        self._sim_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
     def _on_message(self, topic, data):
-        self.writer.write(topic, self._clock.now().nanoseconds, data)
+        stamp = self._sim_ns if self.use_sim_time else self._clock.now().nanoseconds
+        self.writer.write(topic, stamp, data)
         self.counts[topic] += 1
 
     def _fetch_parameters(self):
@@ -180,25 +229,49 @@ class BagRecorder:
 
 
 def record(output, topics=None, all_topics=False, duration=None, use_sim_time=False,
-           params_node='/controller', args=None):
-    """Record until SIGINT/SIGTERM or ``duration`` (s, wall); return ``{topic: count}``."""
+           params_node='/controller', args=None, log=None, progress_period=PROGRESS_PERIOD):
+    """
+    Record until SIGINT/SIGTERM or ``duration`` (s, wall); return ``{topic: count}``.
+
+    ``log`` (a callable taking one line, default: stderr) is told what is recorded where, each
+    topic as it is subscribed, the progress every ``progress_period`` s of wall time, and, at
+    the end, the wanted topics that never had a publisher, with a warning when the bag is
+    empty.
+    """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+    log = log or _stderr
     storage.check_output_dir(output)
+    stop = _StopSignals()
     context = Context()
-    rclpy.init(context=context, args=args)
+    # The stop signals only set a flag that the loop reads: a KeyboardInterrupt raised inside
+    # a callback would be logged by the EventsExecutor as a fatal callback error.
+    rclpy.init(context=context, args=args, signal_handler_options=SignalHandlerOptions.NO)
     writer = None
     recorder = None
     try:
         writer = storage.BagWriter(output)
-        executor = SingleThreadedExecutor(context=context)
-        recorder = BagRecorder(context, writer, topics, all_topics, use_sim_time, params_node)
+        executor = make_executor(context)
+        wanted = ('every visible topic' if all_topics else
+                  ', '.join(topics or interfaces.PACKAGE_TOPICS))
+        log(f'bag record: recording into {output}: {wanted}'
+            + (' (stamped with /clock)' if use_sim_time else '')
+            + (f' for {duration:g} s' if duration is not None else ' until SIGINT/SIGTERM'))
+        recorder = BagRecorder(context, writer, topics, all_topics, use_sim_time, params_node,
+                               log=log)
         executor.add_node(recorder.node)
-        end = math.inf if duration is None else time.monotonic() + duration
+        start = time.monotonic()
+        end = math.inf if duration is None else start + duration
+        next_progress = start + progress_period
         try:
-            while time.monotonic() < end and context.ok():
+            while time.monotonic() < end and context.ok() and not stop.requested:
                 executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+                now = time.monotonic()
+                if now >= next_progress:
+                    next_progress = now + progress_period
+                    log(_record_progress(recorder.counts, now - start))
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         return dict(recorder.counts)
@@ -207,8 +280,53 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
         if writer is not None:
             writer.close()
         if recorder is not None:
+            _report_end(recorder, output, log)
             recorder.destroy()
         rclpy.try_shutdown(context=context)
+        stop.restore()
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM set ``requested`` (main thread only) until :meth:`restore`."""
+
+    def __init__(self):
+        import signal
+        self.requested = None
+        self._saved = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame):
+        self.requested = signum
+
+    def restore(self):
+        """Put the previous handlers back."""
+        import signal
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+        self._saved = {}
+
+
+def _record_progress(counts, elapsed):
+    total = sum(counts.values())
+    return (f'bag record: {elapsed:.0f} s, {total} messages on {len(counts)} topics '
+            f'({total / elapsed:.0f} msg/s)' if elapsed > 0 else 'bag record: starting')
+
+
+def _report_end(recorder, output, log):
+    total = sum(recorder.counts.values())
+    missing = recorder.missing()
+    if not total:
+        log(f'bag record: warning: {output} is an empty bag: no message was received'
+            + ('' if recorder.subscriptions else ' (no publisher of the topics was seen: is '
+               'the graph running, on this ROS_DOMAIN_ID?)'))
+    elif missing:
+        log(f'bag record: no publisher seen on {", ".join(missing)}')
+    silent = [t for t, n in recorder.counts.items() if n == 0]
+    if total and silent:
+        log(f'bag record: subscribed but no message received on {", ".join(silent)}')
+    log(f'bag record: wrote {total} messages into {output}')
 
 
 # --------------------------------------------------------------------------- play
@@ -223,14 +341,17 @@ def _parse_remaps(remaps):
 
 
 def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, delay=0.0,
-         args=None, wait_for_subscribers=0.0):
+         args=None, wait_for_subscribers=0.0, log=None, progress_period=PROGRESS_PERIOD):
     """
     Publish a bag's messages with their recorded timing scaled by ``rate``; return counts.
 
     ``clock_hz`` also publishes ``/clock`` at that rate (wall) with the bag time (a recorded
-    ``/clock`` is then not replayed). Messages are loaded into memory first.
+    ``/clock`` is then not replayed). The messages are streamed from the file as they become
+    due (one mcap chunk in memory at a time), so memory does not grow with the bag.
     ``wait_for_subscribers`` (s): first wait up to this long until every publisher (and
     ``/clock``) has a matched subscriber (Fast DDS may take seconds to discover a participant).
+    ``log`` (a callable taking one line, default: stderr) gets a line when playing starts and
+    one every ``progress_period`` s of wall time.
     """
     import rclpy
     from rclpy.context import Context
@@ -241,7 +362,9 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         raise CommandError(f'--rate must be > 0, got {rate!r}')
     if clock_hz is not None and not (clock_hz > 0 and math.isfinite(clock_hz)):
         raise CommandError(f'--clock must be > 0 Hz, got {clock_hz!r}')
+    log = log or _stderr
     remap = _parse_remaps(remaps)
+    info = storage.bag_info(path)
     recorded = storage.topic_qos(path)
     if topics:
         missing = [t for t in topics if t not in recorded]
@@ -251,8 +374,7 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
     if clock_hz is not None:
         selected.pop('/clock', None)
     classes = {t: _message_class(m) for t, (m, _) in selected.items()}
-    messages = [(t, topic, data) for topic, _, t, data, _ in
-                storage.raw_messages(path, set(selected))]
+    total = sum(info['topics'][t][1] for t in selected)
     context = Context()
     rclpy.init(context=context, args=args)
     node = Node(PLAYER_NAME, context=context)
@@ -273,12 +395,19 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         end = time.monotonic() + delay
         while time.monotonic() < end and context.ok():
             time.sleep(min(0.01, max(0.0, end - time.monotonic())))
-        if not messages:
+        if not total:
+            log(f'bag play: {path}: no messages on the selected topics')
             return counts
-        t0 = messages[0][0]
+        duration = max(0, info['end_ns'] - info['start_ns']) * 1e-9
+        clock = f', /clock at {clock_hz:g} Hz' if clock_hz else ''
+        log(f'bag play: {path}: {total} messages on {len(selected)} topics, {duration:.1f} s '
+            f'of bag time at rate {rate:g}{clock}')
+        progress = _PlayProgress(log, total, progress_period)
         while True:
-            _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context)
-            if not loop:
+            messages = ((t, topic, data) for topic, _, t, data, _ in
+                        storage.raw_messages(path, set(selected)))
+            _play_once(messages, pubs, clock_pub, rate, clock_hz, counts, context, progress)
+            if not loop or not context.ok():
                 break
         return counts
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -288,19 +417,42 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
         rclpy.try_shutdown(context=context)
 
 
-def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
+class _PlayProgress:
+    """One line every ``period`` s of wall time: messages played and the bag time reached."""
+
+    def __init__(self, log, total, period):
+        self.log = log
+        self.total = total
+        self.period = period
+        self.played = 0
+        self._next = time.monotonic() + period
+
+    def tick(self, bag_seconds):
+        """Count one published message at ``bag_seconds`` from the start; log when due."""
+        self.played += 1
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + self.period
+            self.log(f'bag play: {self.played} messages published, {bag_seconds:.1f} s into '
+                     f'the bag ({100.0 * min(self.played, self.total) / self.total:.0f} %)')
+
+
+def _play_once(messages, pubs, clock_pub, rate, clock_hz, counts, context, progress):
     from rosgraph_msgs.msg import Clock
+    pending = next(messages, None)
+    if pending is None:
+        return
+    t0 = pending[0]
+    last_ns = t0
     wall0 = time.monotonic()
     clock_step_wall = 1.0 / clock_hz if clock_hz else math.inf
     clock_step_ns = clock_step_wall * rate * 1e9
     n_clock = 0
-    i = 0
     clock_msg = Clock()
-    end_ns = messages[-1][0]
     while context.ok():
-        msg_due = wall0 + (messages[i][0] - t0) / rate * 1e-9 if i < len(messages) else math.inf
+        msg_due = wall0 + (pending[0] - t0) / rate * 1e-9 if pending is not None else math.inf
         clock_due = wall0 + n_clock * clock_step_wall if clock_pub is not None else math.inf
-        if i >= len(messages) and (clock_pub is None or t0 + n_clock * clock_step_ns > end_ns):
+        if pending is None and (clock_pub is None or t0 + n_clock * clock_step_ns > last_ns):
             return
         due = min(msg_due, clock_due)
         wait = due - time.monotonic()
@@ -310,10 +462,12 @@ def _play_once(messages, pubs, clock_pub, t0, rate, clock_hz, counts, context):
         if msg_due <= clock_due and (n_clock > 0 or clock_pub is None):
             # Messages first (after the first /clock, so that nothing is received at time 0):
             # at equal times the node sees the data before the clock tick.
-            t, topic, data = messages[i]
+            t, topic, data = pending
             pubs[topic].publish(data)
             counts[topic] += 1
-            i += 1
+            progress.tick((t - t0) * 1e-9)
+            last_ns = t
+            pending = next(messages, None)
         else:
             ns = int(t0 + round(n_clock * clock_step_ns))
             clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
