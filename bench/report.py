@@ -73,4 +73,4 @@ def figure_line(name, value, unit='', floor=None, goal=None, load=None, note='')
         parts.append(f'load {load:.2f}')
     if note:
         parts.append(note)
-    return '  ' + ' | '.join(parts)
+    return '  ' + '; '.join(parts)

@@ -136,7 +136,9 @@ class BagRecorder:
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # Wall-clock timers: under sim time a standing /clock must not stop discovery or flushes.
         self.node.create_timer(DISCOVERY_PERIOD, self.discover, clock=steady)
-        self.node.create_timer(FLUSH_PERIOD, self.writer.flush, clock=steady)
+        self.node.create_timer(FLUSH_PERIOD, self._flush, clock=steady)
+        #: The write error that ended the recording (a full disk), raised by :func:`record`.
+        self.write_error = None
         self.discover()
 
     def discover(self):
@@ -182,9 +184,22 @@ class BagRecorder:
     def _on_clock(self, msg):
         self._sim_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
 
+    def _flush(self):
+        self._guarded(self.writer.flush)
+
+    def _guarded(self, write, *args):
+        # A write error (a full disk) must end the recording with one line, not be logged as
+        # an executor callback exception: keep it for record() to raise after the loop.
+        if self.write_error is not None:
+            return
+        try:
+            write(*args)
+        except OSError as e:
+            self.write_error = e
+
     def _on_message(self, topic, data):
         stamp = self._sim_ns if self.use_sim_time else self._clock.now().nanoseconds
-        self.writer.write(topic, stamp, data)
+        self._guarded(self.writer.write, topic, stamp, data)
         self.counts[topic] += 1
 
     def _fetch_parameters(self):
@@ -266,7 +281,8 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
         end = math.inf if duration is None else start + duration
         next_progress = start + progress_period
         try:
-            while time.monotonic() < end and context.ok() and not stop.requested:
+            while (time.monotonic() < end and context.ok() and not stop.requested
+                   and recorder.write_error is None):
                 executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
                 now = time.monotonic()
                 if now >= next_progress:
@@ -274,6 +290,8 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
                     log(_record_progress(recorder.counts, now - start))
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        if recorder.write_error is not None:
+            raise recorder.write_error
         return dict(recorder.counts)
     finally:
         # Whatever ended the recording, the bag gets its summary and metadata.yaml.

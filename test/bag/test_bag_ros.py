@@ -285,10 +285,11 @@ def test_a_full_disk_ends_the_recording_with_one_line_and_a_recoverable_bag(ros,
             rec.kill()
             _finish(rec, 5.0)
     assert code == 2, err
-    assert 'Traceback' not in err and len(err.strip().splitlines()) == 1, err
-    assert 'File too large' in err or 'No space' in err
+    # One error line (after the recorder's progress lines), no traceback.
+    errors = [line for line in err.splitlines() if 'error:' in line]
+    assert 'Traceback' not in err and len(errors) == 1, err
+    assert 'cannot write the bag' in errors[0] and 'bag reindex' in errors[0]
     # What was flushed before the disk filled is readable after a reindex.
-    print(err, sorted(p.name + ' ' + str(p.stat().st_size) for p in out.iterdir()))
     assert bag.main(['reindex', str(out)]) == 0
     with Reader(out) as r:
         assert r.connections[0].msgcount > 10
