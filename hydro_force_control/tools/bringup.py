@@ -569,7 +569,9 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             node.destroy_node()
             codes[name] = 0     # ran to the end (a failure raised out of the loop)
         if bag is not None:
-            codes.update(stop_nodes({'bag_record': bag}))
+            # The recorder closes its bag (chunks, summary, metadata) before it exits: on a
+            # loaded machine that can take longer than a node's stop.
+            codes.update(stop_nodes({'bag_record': bag}, timeout=30.0))
         executor.remove_node(recorder.node)
         recorder.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
