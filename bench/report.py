@@ -10,6 +10,9 @@ load average over its measurement (the machine is shared).
 import math
 import os
 
+# Between the fields of one figure's line (a line of text, not a markdown table row).
+FIELD_SEPARATOR = ' | '
+
 
 class LoadWatch:
     """The mean of the 1-minute load average at the start and the end of a measurement."""
@@ -73,4 +76,4 @@ def figure_line(name, value, unit='', floor=None, goal=None, load=None, note='')
         parts.append(f'load {load:.2f}')
     if note:
         parts.append(note)
-    return '  ' + ' | '.join(parts)
+    return '  ' + FIELD_SEPARATOR.join(parts)

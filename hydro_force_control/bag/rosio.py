@@ -277,13 +277,23 @@ def record(output, topics=None, all_topics=False, duration=None, use_sim_time=Fa
         return dict(recorder.counts)
     finally:
         # Whatever ended the recording, the bag gets its summary and metadata.yaml.
-        if writer is not None:
-            writer.close()
-        if recorder is not None:
-            _report_end(recorder, output, log)
-            recorder.destroy()
+        finish_recording(writer, recorder, output, log)
         rclpy.try_shutdown(context=context)
         stop.restore()
+
+
+def finish_recording(writer, recorder, output, log=None):
+    """
+    Close ``writer`` (summary and ``metadata.yaml``) and destroy ``recorder``'s node.
+
+    Then tells ``log`` (default: stderr) the wanted topics that never had a publisher or never
+    sent a message, with a warning when the bag is empty. Either argument may be None.
+    """
+    if writer is not None:
+        writer.close()
+    if recorder is not None:
+        _report_end(recorder, output, log or _stderr)
+        recorder.destroy()
 
 
 class _StopSignals:

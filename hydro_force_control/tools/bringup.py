@@ -20,9 +20,11 @@ the nodes, so the bag holds the whole run; a lockstep recording is stamped in si
 (the recorder follows the plant's ``/clock``), so a 10 s run is a 10 s bag.
 
 ``--single-process`` runs the three nodes in the bringup process instead, on one executor
-with bringup's own recorder node: the same node classes with the same parameters, but a
+with bringup's own recorder node (and the bag recorder with ``--record``, which then records
+every step before the next one starts): the same node classes with the same parameters, but a
 lockstep step then needs no process switch (the fast way to run lockstep; real time works too,
-on the SingleThreadedExecutor).
+on the SingleThreadedExecutor). Lockstep runs publish synchronously
+(``RMW_FASTRTPS_PUBLICATION_MODE=SYNCHRONOUS`` unless set).
 """
 
 import argparse
@@ -448,10 +450,15 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
     arguments['lockstep'] = 'true' if lockstep else arguments.get('lockstep', 'false')
     # Params files of the scenario, and the run's rows as they arrive (see Recorder).
     tmp = tempfile.TemporaryDirectory(prefix='hfc_bringup_')
+    saved = os.environ.get(PUBLICATION_MODE)
     try:
+        if lockstep:
+            _synchronous_publication()
         return _run_in(tmp.name, arguments, scenario, duration, target, lockstep, log_dir,
                        startup_timeout, progress, record, single_process)
     finally:
+        if saved is None:
+            os.environ.pop(PUBLICATION_MODE, None)     # this process goes on (tests, bench)
         # The returned trace is memory-mapped from this directory: an unlinked file stays
         # readable while it is mapped.
         tmp.cleanup()
@@ -481,18 +488,27 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
     recorder = Recorder(context, directory)
     add_to_executor(executor, kind, recorder.node)
     bag = None
+    in_process_bag = None     # (writer, BagRecorder) of --single-process --record
     nodes = {}
     try:
-        if record is not None:
+        if record is not None and not single_process:
             bag = start_recorder(record, log_dir, use_sim_time=lockstep)
         if single_process:
             nodes = create_nodes(context, arguments, extra)
             for node in nodes.values():
                 add_to_executor(executor, kind, node)
+            if record is not None:
+                in_process_bag = _in_process_recorder(context, record, lockstep)
+                add_to_executor(executor, kind, in_process_bag[1].node)
             freeze_startup_objects()     # as a node process does (common.py)
     except BaseException:
         if bag is not None:
             stop_nodes({'bag_record': bag})
+        if in_process_bag is not None:
+            from hydro_force_control.bag.rosio import finish_recording
+            finish_recording(*in_process_bag, record)
+        for node in nodes.values():
+            node.destroy_node()
         executor.remove_node(recorder.node)
         recorder.node.destroy_node()
         recorder.close()
@@ -502,11 +518,11 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
     period = scenario.controller.period if scenario is not None else 0.01
     try:
         deadline = time.monotonic() + startup_timeout
-        if bag is not None:
+        if bag is not None or in_process_bag is not None:
             # The bag must hold the run from its first step: wait for the recorder.
             while not recorder_subscribed(recorder.node):
                 executor.spin_once(timeout_sec=0.05)
-                if bag.poll() is not None:
+                if bag is not None and bag.poll() is not None:
                     raise BringupError(f'the recorder exited (code {bag.returncode})')
                 if time.monotonic() > deadline:
                     raise BringupError('the recorder did not subscribe to the topics')
@@ -559,6 +575,11 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             codes[name] = 0     # ran to the end (a failure raised out of the loop)
         if bag is not None:
             codes.update(stop_nodes({'bag_record': bag}))
+        if in_process_bag is not None:
+            from hydro_force_control.bag.rosio import finish_recording
+            executor.remove_node(in_process_bag[1].node)
+            finish_recording(*in_process_bag, record)
+            codes['bag_record'] = 0
         executor.remove_node(recorder.node)
         recorder.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
@@ -580,7 +601,49 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             metrics = {'error': f'metrics not computed: {e}'}
     run.wall_time = time.monotonic() - wall0
     run.malformed = recorder.malformed
+    run.bag_missing = _bag_missing(record, steps) if record is not None and lockstep else {}
     return trace, metrics, codes
+
+
+PUBLICATION_MODE = 'RMW_FASTRTPS_PUBLICATION_MODE'
+
+
+def _synchronous_publication():
+    # Fast DDS publishes in the caller's thread instead of handing each sample to its
+    # asynchronous writer thread (rmw_fastrtps' default): a lockstep step is a chain of
+    # publishes, and the hand-over costs a thread switch each. Measured: CPU per step 2.5 ->
+    # 1.5 ms over three processes, 0.85 -> 0.4 ms in one, and no bag loss in one. Read by rmw
+    # at init, so it is set before it for this process and for the nodes and recorder it
+    # starts; a value the user set is kept.
+    os.environ.setdefault(PUBLICATION_MODE, 'SYNCHRONOUS')
+
+
+def _in_process_recorder(context, record, lockstep):
+    """Return (writer, BagRecorder) recording into ``record`` on this process's context."""
+    from hydro_force_control.bag import rosio, storage
+    writer = storage.BagWriter(record)
+    try:
+        return writer, rosio.BagRecorder(context, writer, use_sim_time=lockstep)
+    except BaseException:
+        writer.close()
+        raise
+
+
+def _bag_missing(record, steps):
+    """Return ``{topic: messages missing}`` of a lockstep bag of ``steps`` steps ({} if none)."""
+    from hydro_force_control.bag import storage
+    try:
+        topics = storage.bag_info(record)['topics']
+    except BagError:
+        return {}
+    missing = {}
+    for topic in RECORD_REQUIRED:
+        # One message per step; the plant's truth once more (the state after the last step).
+        expected = steps + 1 if topic == '/plant/truth' else steps
+        got = topics.get(topic, (None, 0))[1]
+        if got < expected:
+            missing[topic] = expected - got
+    return missing
 
 
 def _first_steps(trace, n):
@@ -638,6 +701,12 @@ def main(argv=None):
                'exit_codes': codes}
     if run.malformed:
         summary['malformed_messages_dropped'] = run.malformed
+    if run.bag_missing:
+        summary['bag_messages_missing'] = run.bag_missing
+        print(f'bringup: warning: the bag {args.record} lacks messages the run published '
+              f'({", ".join(f"{t}: {n}" for t, n in run.bag_missing.items())}): the recorder '
+              'fell behind a lockstep run faster than it can write (--single-process records '
+              'in step)', file=sys.stderr)
     if len(trace):
         summary['final_force_n'] = float(trace.f[-1])
         summary['final_target_n'] = float(trace.f_d[-1])

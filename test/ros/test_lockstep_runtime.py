@@ -239,3 +239,45 @@ def test_freezing_the_start_up_objects_leaves_a_full_collection_little_to_scan()
         assert len(gc.get_objects(generation=2)) < len(keep)
     finally:
         gc.unfreeze()
+
+
+def test_single_process_records_every_step_in_simulated_time(tmp_path):
+    from hydro_force_control.bag import recording
+    from hydro_force_control.control_loop import STATE_FIELDS
+    from hydro_force_control.ros.interfaces import RECORD_REQUIRED
+    scenario = _scenario(2.0)
+    path = tmp_path / 'bag'
+    trace, _, codes = bringup.run({}, scenario, lockstep=True, single_process=True,
+                                  record=str(path))
+    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0, 'bag_record': 0}
+    assert bringup.run.bag_missing == {}
+    rec = recording.Recording(path)
+    steps = scenario.steps
+    for topic in RECORD_REQUIRED:
+        assert len(rec.series[topic]) == (steps + 1 if topic == '/plant/truth' else steps), topic
+    # The recorder takes each step's messages before the next step starts (one executor,
+    # arrival order): every message at the simulated time of its step.
+    state = rec.series['/controller/state']
+    t = np.round(state.values[:, STATE_FIELDS.index('t')] * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(state.t_ns, t)
+    np.testing.assert_array_equal(rec.series['/valve_command'].t_ns, t)
+    np.testing.assert_array_equal(rec.series['/joint_states'].t_ns,
+                                  rec.series['/joint_states'].stamp_ns)
+    np.testing.assert_array_equal(state.values[:, STATE_FIELDS.index('u')], trace.u_cmd)
+
+
+def test_a_lockstep_bag_that_lacks_messages_is_reported(tmp_path):
+    from hydro_force_control.bag import storage
+    from hydro_force_control.ros.interfaces import PACKAGE_TOPICS, RECORD_REQUIRED
+    path = tmp_path / 'short'
+    w = storage.BagWriter(path)
+    for topic in RECORD_REQUIRED:
+        w.add_topic(topic, PACKAGE_TOPICS[topic], [storage.make_qos()])
+    ts = storage.typestore()
+    data = ts.serialize_cdr(ts.types['std_msgs/msg/Float64'](data=0.0), 'std_msgs/msg/Float64')
+    for k in range(10):
+        w.write('/valve_command', k, data)
+    w.close()
+    missing = bringup._bag_missing(path, 10)
+    assert '/valve_command' not in missing
+    assert missing['/plant/truth'] == 11 and missing['/head_pressure'] == 10
