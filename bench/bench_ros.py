@@ -25,10 +25,11 @@ topics, QoS, messages and executor, no work), with the ratio, the goal and the l
 * controller CPU share: utime + stime of the controller process over the jitter run;
 * lockstep real-time factor (simulated seconds per wall second, and the CPU time of all its
   processes per step) of ``bringup`` on each runtime candidate: three node processes on the
-  SingleThreadedExecutor, three node processes on the EventsExecutor (the default), the nodes
-  in one process (``--single-process``); each beside the bare ring on the same runtime. The
-  ring with ``/clock`` in the controller and relay (as lockstep was before) shows what the
-  ``/clock`` receptions cost.
+  SingleThreadedExecutor, on the EventsExecutor with rmw's asynchronous publication and with
+  synchronous publication (the default), the nodes in one process (``--single-process``);
+  each beside the bare ring on the same runtime. The ring as lockstep ran before (``/clock``
+  in the controller and relay, SingleThreadedExecutor, asynchronous publication) shows what
+  the changes together are worth on bare messaging.
 
 Every percentile is printed with its sample count. The bench process is one of the processes
 sharing the machine's cores: its publishing, receiving and timestamping are part of each
@@ -383,13 +384,38 @@ def bench_relay(executor, io, deadtime=0.3):
     return {'relay_error_ms': internal, 'relay_end_to_end_error_ms': e2e}
 
 
+class _Environment:
+    """Set environment variables (None: unset) for a while; put them back after (a context)."""
+
+    def __init__(self, **values):
+        self.values = values
+
+    def __enter__(self):
+        self.saved = {k: os.environ.get(k) for k in self.values}
+        for k, v in self.values.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        return self
+
+    def __exit__(self, *exc):
+        for k, v in self.saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        return False
+
+
 def lockstep_factor(executor_kind=None, single_process=False, steps=LOCKSTEP_STEPS,
-                    deadtime=0.3):
+                    deadtime=0.3, publication=None):
     """
     Return (real-time factor, CPU ms per step) of a lockstep ``bringup`` run (E3-like).
 
     Measured from the first ``~/state`` to the last, with the CPU time of bringup and its node
-    processes over the same span. ``executor_kind`` sets ``HFC_EXECUTOR`` for the run.
+    processes over the same span. ``executor_kind`` sets ``HFC_EXECUTOR`` for the run,
+    ``publication`` ``RMW_FASTRTPS_PUBLICATION_MODE`` (default: bringup's, synchronous).
     """
     from hydro_force_control.sim.scenario import Scenario
     from hydro_force_control.target import TargetProfile
@@ -405,17 +431,9 @@ def lockstep_factor(executor_kind=None, single_process=False, steps=LOCKSTEP_STE
             marks['first'] = (time.monotonic(), n, _children_cpu_seconds())
         if n >= steps - 10 and 'last' not in marks:
             marks['last'] = (time.monotonic(), n, _children_cpu_seconds())
-    saved = os.environ.get('HFC_EXECUTOR')
-    if executor_kind:
-        os.environ['HFC_EXECUTOR'] = executor_kind
-    try:
+    with _Environment(HFC_EXECUTOR=executor_kind, RMW_FASTRTPS_PUBLICATION_MODE=publication):
         bringup.run({}, scenario, lockstep=True, progress=progress,
                     single_process=single_process)
-    finally:
-        if saved is None:
-            os.environ.pop('HFC_EXECUTOR', None)
-        else:
-            os.environ['HFC_EXECUTOR'] = saved
     (t0, n0, c0), (t1, n1, c1) = marks['first'], marks['last']
     return (n1 - n0) * PERIOD / (t1 - t0), (c1 - c0) / (n1 - n0) * 1e3
 
@@ -611,8 +629,17 @@ def ring_main(argv):
     return _spin_bare(nodes, 'events' if '--events' in argv else 'single_threaded')
 
 
-def ring_factor(events, clock, single_process, steps=LOCKSTEP_STEPS):
-    """Return (real-time factor, CPU ms per step) of the bare ring with this process's recorder."""
+def ring_factor(events, clock, single_process, steps=LOCKSTEP_STEPS, publication='SYNCHRONOUS'):
+    """
+    Return (real-time factor, CPU ms per step) of the bare ring with this process's recorder.
+
+    ``publication``: ``RMW_FASTRTPS_PUBLICATION_MODE`` of the ring and its recorder.
+    """
+    with _Environment(RMW_FASTRTPS_PUBLICATION_MODE=publication):
+        return _ring_factor(events, clock, single_process, steps)
+
+
+def _ring_factor(events, clock, single_process, steps):
     import rclpy
     from hydro_force_control.ros.nodes.common import add_to_executor, make_executor
     from rclpy.context import Context
@@ -625,16 +652,16 @@ def ring_factor(events, clock, single_process, steps=LOCKSTEP_STEPS):
     executor = make_executor(kind, context)
     node = Node('ring_recorder', context=context)
     reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    states = []
     marks = {}
 
     def on_state(msg):
-        states.append(time.monotonic())
-        n = len(states)
-        if n == 1:
-            marks['first'] = (states[0], _children_cpu_seconds())
-        elif n == steps - 10:
-            marks['last'] = (states[-1], _children_cpu_seconds())
+        # By step index (the state's t), not by count: the first states can be published
+        # before this subscription has matched the controller's publisher.
+        k = round(msg.data[0] / PERIOD)
+        if 'first' not in marks:
+            marks['first'] = (time.monotonic(), k, _children_cpu_seconds())
+        elif k >= steps - 10 and 'last' not in marks:
+            marks['last'] = (time.monotonic(), k, _children_cpu_seconds())
     node.create_subscription(Float64MultiArray, 'controller/state', on_state, reliable)
     node.create_subscription(Float64MultiArray, 'plant/truth', lambda m: None, reliable)
     add_to_executor(executor, kind, node)
@@ -657,17 +684,20 @@ def ring_factor(events, clock, single_process, steps=LOCKSTEP_STEPS):
         rclpy.try_shutdown(context=context)
     if 'last' not in marks:
         return float('nan'), float('nan')
-    (t0, c0), (t1, c1) = marks['first'], marks['last']
-    n = steps - 11
-    return n * PERIOD / (t1 - t0), (c1 - c0) / n * 1e3
+    (t0, k0, c0), (t1, k1, c1) = marks['first'], marks['last']
+    return (k1 - k0) * PERIOD / (t1 - t0), (c1 - c0) / (k1 - k0) * 1e3
 
 
 LOCKSTEP_CANDIDATES = (
-    # label, bringup (executor, single process), floor ring (events, clock, single process)
-    ('3 node processes, SingleThreadedExecutor', ('single_threaded', False),
-     (False, False, False)),
-    ('3 node processes, EventsExecutor (default)', (None, False), (True, False, False)),
-    ('--single-process, EventsExecutor', (None, True), (True, False, True)),
+    # label, bringup (executor, single process, publication mode),
+    # floor ring (events, /clock, single process, publication mode)
+    ('3 node processes, SingleThreadedExecutor', ('single_threaded', False, None),
+     (False, False, False, 'SYNCHRONOUS')),
+    ('3 node processes, EventsExecutor, asynchronous publication (rmw default)',
+     (None, False, 'ASYNCHRONOUS'), (True, False, False, 'ASYNCHRONOUS')),
+    ('3 node processes, EventsExecutor (default)', (None, False, None),
+     (True, False, False, 'SYNCHRONOUS')),
+    ('--single-process, EventsExecutor', (None, True, None), (True, False, True, 'SYNCHRONOUS')),
 )
 
 
@@ -675,15 +705,17 @@ def bench_lockstep():
     """Print the lockstep real-time factor of each runtime candidate beside its bare ring."""
     out = {}
     load = LoadWatch()
-    before = ring_factor(events=False, clock=True, single_process=False)
+    before = ring_factor(events=False, clock=True, single_process=False,
+                         publication='ASYNCHRONOUS')
     print(figure_line('lockstep ring as before (3 processes, SingleThreadedExecutor, /clock in '
-                      'controller and relay)', before[0], 'x', None, None, load.mean(),
-                      f'{before[1]:.2f} ms CPU per step'), flush=True)
+                      'controller and relay, asynchronous publication)', before[0], 'x', None,
+                      None, load.mean(), f'{before[1]:.2f} ms CPU per step'), flush=True)
     out['ring_before'] = before
-    for label, (kind, single), (events, clock, ring_single) in LOCKSTEP_CANDIDATES:
+    for label, (kind, single, mode), (events, clock, ring_single, ring_mode) \
+            in LOCKSTEP_CANDIDATES:
         load = LoadWatch()
-        factor, cpu = lockstep_factor(kind, single)
-        floor, floor_cpu = ring_factor(events, clock, ring_single)
+        factor, cpu = lockstep_factor(kind, single, publication=mode)
+        floor, floor_cpu = ring_factor(events, clock, ring_single, publication=ring_mode)
         print(figure_line(f'lockstep, {label}', factor, 'x', floor, GOAL_LOCKSTEP, load.mean(),
                           f'CPU per step {cpu:.2f} ms (floor {floor_cpu:.2f} ms)'), flush=True)
         out[label] = {'factor': factor, 'cpu_ms': cpu, 'floor': floor, 'floor_cpu_ms': floor_cpu}
