@@ -49,6 +49,7 @@ def test_quick_search_logs_four_candidates_and_writes_the_report(quick):
         assert section in report, section
 
 
+@pytest.mark.slow
 def test_an_interrupted_search_resumes_to_the_same_candidates(tmp_path, quick):
     log = tmp_path / 'search.jsonl'
     assert main(['calibrate', '--quick', '--out', str(tmp_path), '--candidates', '2']) == 0
@@ -150,6 +151,7 @@ def test_read_log_returns_no_records_for_a_new_log(tmp_path):
     assert calibrate.STAGES[0] == ('E0', 'E1')      # the cheap experiments decide first
 
 
+@pytest.mark.slow
 def test_a_sweep_scores_the_base_along_one_parameter(tmp_path, capsys):
     # The quick stages (E0, E1): the ideal-like flow gain 1 makes E1 ring on steel.
     assert main(['calibrate', '--quick', '--out', str(tmp_path), '--sweep',
