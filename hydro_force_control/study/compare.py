@@ -296,8 +296,8 @@ def verdict(results):
                 if [c for c, _ in ranked if not c.controller.startswith(PAPER_LABEL + ' +')][0]
                 .controller == PAPER_LABEL)
     if plain != len(paper_best):
-        lines.append(f'- Without its extensions in the ranking, `{PAPER_LABEL}` is best in {plain} '
-                     f'of {len(winners)} cases.')
+        lines.append(f'- Without its extensions in the ranking, `{PAPER_LABEL}` is best in '
+                     f'{plain} of {len(winners)} cases.')
     score_name = {True: 'tracking RMS', False: 'steady RMS'}
 
     def fmt(cid, r):

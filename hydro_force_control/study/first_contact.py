@@ -30,11 +30,11 @@ from typing import Optional, Tuple
 
 from hydro_force_control.plotting import pyplot
 from hydro_force_control.resources import config_dir
-from hydro_force_control.sim.plant import PlantParams
+from hydro_force_control.sim.plant import PlantParams, PRESETS
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.study.metrics import contact_losses, plateau_metrics
-from hydro_force_control.text import markdown_table
+from hydro_force_control.text import markdown_table, one_of
 from hydro_force_control.yamlio import load_yaml
 import numpy as np
 
@@ -714,9 +714,18 @@ def update_doc(path, results, config, report_dir):
 
 
 # ---------------------------------------------------------------- command line
-def study(out_dir, quick=False, jobs=2, config_path=CONFIG_PATH, progress=None, doc=None):
-    """Run the study, write report, plots and CSV into ``out_dir``; return the results."""
+def study(out_dir, quick=False, jobs=2, config_path=CONFIG_PATH, progress=None, doc=None,
+          preset=None):
+    """
+    Run the study, write report, plots and CSV into ``out_dir``; return the results.
+
+    ``preset`` replaces the plant preset of the study file (``sim.plant.PRESETS``).
+    """
     config = load_config(config_path, quick=quick)
+    if preset is not None:
+        if preset not in PRESETS:
+            raise ValueError(f'unknown preset {preset!r}; choose {one_of(PRESETS)}')
+        config['preset'] = preset
     cases = build_cases(config)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -745,6 +754,8 @@ def main(argv=None):
     parser.add_argument('--config', default=str(CONFIG_PATH), help='study file (YAML)')
     parser.add_argument('--doc', default=None, help='markdown file whose generated block to '
                         'rewrite (docs/first-contact.md)')
+    parser.add_argument('--preset', default=None, help='plant preset instead of the study '
+                        f"file's ({one_of(PRESETS)})")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         print(f'first-contact: error: --jobs must be >= 1, got {args.jobs}', file=sys.stderr)
@@ -757,7 +768,8 @@ def main(argv=None):
     t0 = time.perf_counter()
     try:
         results, config = study(args.out, quick=args.quick, jobs=args.jobs,
-                                config_path=args.config, progress=progress, doc=args.doc)
+                                config_path=args.config, progress=progress, doc=args.doc,
+                                preset=args.preset)
     except (ValueError, OSError, KeyError, TypeError) as exc:
         print(f'first-contact: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2

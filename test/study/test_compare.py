@@ -136,3 +136,9 @@ def test_bad_command_lines_exit_2(tmp_path, capsys):
     assert compare.main(['--jobs', '0', '--out', str(tmp_path)]) == 2
     assert compare.main(['--quick', '--controllers', 'lqr', '--out', str(tmp_path)]) == 2
     assert 'unknown controllers' in capsys.readouterr().err
+
+
+def test_the_comparison_doc_has_the_markers_the_command_rewrites():
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[2] / 'docs' / 'comparison.md').read_text()
+    assert compare.DOC_BEGIN in text and compare.DOC_END in text

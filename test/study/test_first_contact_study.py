@@ -170,6 +170,9 @@ def test_bad_command_lines_exit_2_with_one_line(tmp_path, capsys):
                              str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith('first-contact: error:') and "missing key 'preset'" in err[-1]
+    assert experiments_main(['first-contact', '--quick', '--preset', 'moon', '--out',
+                             str(tmp_path)]) == 2
+    assert "unknown preset 'moon'" in capsys.readouterr().err
 
 
 def one_case(deadtime, environment, target, prior, gap=0.0002):
@@ -209,3 +212,10 @@ def test_deadtime_from_x2_within_3_s_at_1p2_s_on_steel():
 def test_steady_error_from_x0p25_within_1p5_times_at_1p2_s_on_steel():
     m, true = one_case(1.2, 'steel', 200.0, ('stiffness', 0.25))
     assert m['steady_rms'] <= fc.STEADY_RATIO_LIMIT * true['steady_rms']
+
+
+def test_the_study_page_has_the_markers_the_command_rewrites():
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[2] / 'docs' / 'first-contact.md').read_text()
+    assert fc.DOC_BEGIN in text and fc.DOC_END in text
+    assert '### Goals' in text.split(fc.DOC_BEGIN, 1)[1]
