@@ -575,6 +575,8 @@ def _run(node_class, argv, exe, name):
         print(f'{exe}: error: {_one_line(e)}', file=sys.stderr)
         code = 2
     finally:
+        if node is not None:
+            close_valve_on_stop(node)
         if executor is not None:
             # Out of the executor before it is destroyed: the EventsExecutor holds the node's
             # rcl handles in C++.
@@ -588,6 +590,34 @@ def _run(node_class, argv, exe, name):
 
 def _no_op():
     pass
+
+
+#: How long a stopping node waits for its last valve command (u = 0) to be acknowledged by
+#: every reliable subscriber before it destroys the publisher [s].
+STOP_ACK_TIMEOUT = 0.5
+
+
+def close_valve_on_stop(node):
+    """
+    Let a node that commands the valve close it as it stops: call its ``stop_command()``.
+
+    ``stop_command()`` publishes u = 0 and returns the publisher (or None when the node has
+    nothing to close, e.g. in lockstep, where an extra command would be a step of its own);
+    this then waits up to :data:`STOP_ACK_TIMEOUT` for the reliable subscribers to acknowledge
+    it, so that the command is not lost with the destroyed writer. Only while the context is
+    valid: after an external shutdown nothing can be published.
+    """
+    stop = getattr(node, 'stop_command', None)
+    if stop is None or not node.context.ok():
+        return
+    try:
+        pub = stop()
+        if pub is not None:
+            from rclpy.duration import Duration
+            pub.wait_for_all_acked(Duration(nanoseconds=int(STOP_ACK_TIMEOUT * 1e9)))
+    except Exception as e:      # the process is exiting: one line, never a traceback
+        print(f'{node.get_name()}: could not publish u = 0 on stop: {_one_line(e)}',
+              file=sys.stderr)
 
 
 def _one_line(e):

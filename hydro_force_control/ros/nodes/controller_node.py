@@ -182,6 +182,21 @@ class ControllerNode(Node):
                                        f'{previous.reason})')
             self._publish_diagnostics()
 
+    def stop_command(self):
+        """
+        On a stop signal (real time): publish u = 0 once and return the command publisher.
+
+        A controller that ends leaves the valve closed, not at its last opening: the relay
+        passes the 0 on after ``T_d`` and the plant's watchdog would close it only after its
+        ``command_timeout``. Lockstep: nothing (a command there is a simulation step).
+        """
+        if self.lockstep:
+            return None
+        self._u_msg.data = 0.0
+        self.pub_u.publish(self._u_msg)
+        self.get_logger().info(f'stopping: published u = 0 on {COMMAND_TOPIC} (valve closed)')
+        return self.pub_u
+
     # ------------------------------------------------------------------ health
     def _on_diagnostics_timer(self):
         self.qos_watch.check()

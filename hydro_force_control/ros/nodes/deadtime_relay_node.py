@@ -293,6 +293,22 @@ class DeadtimeRelayNode(Node):
         self._out_msg.data = float(value)
         self.pub.publish(self._out_msg)
 
+    def stop_command(self):
+        """
+        On a stop signal (real time): drop the queue, publish u = 0, return the publisher.
+
+        The commands still in the queue would open the valve for up to ``T_d`` after the relay
+        is gone; the valve closes at once instead. Lockstep: nothing (the plant drives the run).
+        """
+        if self.lockstep:
+            return None
+        dropped = len(self.queue)
+        self.queue.clear()
+        self._publish(0.0)
+        self.get_logger().info(f'stopping: published u = 0 on {self.pub.topic_name} (valve '
+                               f'closed; {dropped} queued commands dropped)')
+        return self.pub
+
     # ------------------------------------------------------------------ diagnostics
     def counts(self):
         """

@@ -1,0 +1,81 @@
+"""
+A node that commands the valve closes it as it stops (real time): its last message is u = 0.
+
+A SIGINT/SIGTERM to the controller or the relay used to end the process with the last opening
+still on its output topic: the relay then applied it for ``T_d`` and the plant's watchdog
+closed the valve only after its ``command_timeout``. Now the node publishes 0.0 before it
+destroys its publisher and waits for the reliable subscribers to acknowledge it.
+"""
+
+import signal
+
+from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import FluidPressure, JointState
+from std_msgs.msg import Float64
+
+pytestmark = pytest.mark.ros
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _feed_sensors(io):
+    """Publish pressures (f = 0 at rest) and the rod position at 100 Hz from ``io``."""
+    pub_h = io.create_publisher(FluidPressure, 'head_pressure', RELIABLE)
+    pub_r = io.create_publisher(FluidPressure, 'rod_pressure', RELIABLE)
+    pub_j = io.create_publisher(JointState, 'joint_states', RELIABLE)
+    p_head = 3e5
+    p_rod = p_head * 8.04e-4 / 5.5e-4
+
+    def feed():
+        stamp = io.get_clock().now().to_msg()
+        for pub, p in ((pub_h, p_head), (pub_r, p_rod)):
+            msg = FluidPressure(fluid_pressure=p + ATMOSPHERIC_PRESSURE)
+            msg.header.stamp = stamp
+            pub.publish(msg)
+        j = JointState(name=['cylinder'], position=[0.1])
+        j.header.stamp = stamp
+        pub_j.publish(j)
+    io.create_timer(0.01, feed)
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_controller_publishes_u_zero_when_it_stops(ros, processes, sig):
+    """An armed controller pushing against a 500 N target ends on u = 0.0 exactly."""
+    proc = processes.start('controller', '-p', 'controller:start_armed:=true')
+    io = ros.node('stop_controller_io')
+    commands = []
+    io.create_subscription(Float64, 'valve_command', lambda m: commands.append(m.data), RELIABLE)
+    target = io.create_publisher(Float64, 'target_force', RELIABLE)
+    _feed_sensors(io)
+    io.create_timer(0.05, lambda: target.publish(Float64(data=500.0)))
+    assert ros.spin_until(lambda: sum(u != 0.0 for u in commands) > 20, 20.0), \
+        (commands[-5:], processes.output(proc))
+    proc.send_signal(sig)
+    assert ros.spin_until(lambda: proc.poll() is not None, 15.0), processes.output(proc)
+    ros.spin_for(0.3)           # deliveries still in flight
+    assert proc.returncode == 0, processes.output(proc)
+    assert commands[-1] == 0.0, commands[-5:]
+    assert any(u != 0.0 for u in commands[-5:-1]), commands[-5:]   # it was open until the stop
+    assert 'stopping: published u = 0 on /valve_command' in processes.output(proc)
+
+
+def test_relay_drops_its_queue_and_publishes_u_zero_when_it_stops(ros, processes):
+    """A relay with 0.3 s of commands queued ends on 0.0 at once, not after T_d."""
+    proc = processes.start('deadtime_relay', '-p', 'deadtime_relay:deadtime:=0.3')
+    io = ros.node('stop_relay_io')
+    delayed = []
+    io.create_subscription(Float64, 'valve_command_delayed', lambda m: delayed.append(m.data),
+                           RELIABLE)
+    command = io.create_publisher(Float64, 'valve_command', RELIABLE)
+    io.create_timer(0.01, lambda: command.publish(Float64(data=0.5)))
+    assert ros.spin_until(lambda: delayed.count(0.5) > 20, 20.0), processes.output(proc)
+    proc.send_signal(signal.SIGINT)
+    assert ros.spin_until(lambda: proc.poll() is not None, 15.0), processes.output(proc)
+    ros.spin_for(0.3)
+    assert proc.returncode == 0, processes.output(proc)
+    assert delayed[-1] == 0.0, delayed[-5:]
+    out = processes.output(proc)
+    assert 'stopping: published u = 0 on /valve_command_delayed' in out, out
+    queued = int(out.split('(valve closed; ')[1].split()[0])
+    assert 20 <= queued <= 40, out          # ~T_d / 10 ms of commands were still queued
