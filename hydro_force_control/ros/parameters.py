@@ -246,6 +246,22 @@ class PlantNodeSettings:
         check_field_ranges(self)
 
 
+@dataclass(frozen=True)
+class ProcessSettings:
+    """What every node process takes from its parameters besides its own settings."""
+
+    # A rig's nodes share the CPU with everything else on the machine: under load their tail
+    # latency is the scheduler's (docs/ros.md, benchmarks), and a real-time priority bounds it.
+    realtime_priority: int = param(
+        0,
+        'SCHED_FIFO priority of every thread of the node process, set at start-up (0: the '
+        'default scheduler); needs CAP_SYS_NICE or an rtprio limit, else the node refuses to '
+        'start', '', lo=0, hi=99, lo_open=False, read_only=True)
+
+    def __post_init__(self):
+        check_field_ranges(self)
+
+
 def controller_specs():
     """
     Return the controller node's rows.
@@ -256,7 +272,7 @@ def controller_specs():
     return (dataclass_specs(_CONTROLLER_DEFAULTS) + dataclass_specs(ActuatorParams(),
                                                                     'actuator.')
             + dataclass_specs(LoopSettings()) + dataclass_specs(ControllerNodeSettings())
-            + algorithm_option_specs())
+            + algorithm_option_specs() + dataclass_specs(ProcessSettings()))
 
 
 class ControllerConfig(NamedTuple):
@@ -302,7 +318,7 @@ _OPTION_NAMES = tuple(s.name for s in algorithm_option_specs())
 
 def relay_specs():
     """Return the deadtime relay node's rows."""
-    return dataclass_specs(RelaySettings())
+    return dataclass_specs(RelaySettings()) + dataclass_specs(ProcessSettings())
 
 
 def plant_selector_specs(preset='paper_lab', environment='rubber'):
@@ -334,11 +350,21 @@ def plant_physical_specs(preset='paper_lab', environment='rubber'):
 PLANT_EXCLUDED = tuple('actuator.' + name for name in MODEL_ONLY_FIELDS)
 
 
+def plant_selected_specs(preset='paper_lab', environment='rubber'):
+    """
+    Return the plant node's rows after the selectors, for a selected preset and environment.
+
+    The preset's fields (without ``environment``, a selector), then PlantNodeSettings and
+    ProcessSettings: what the node declares once it has read the selectors.
+    """
+    return ([s for s in plant_physical_specs(preset, environment) if s.name != 'environment']
+            + dataclass_specs(PlantNodeSettings()) + dataclass_specs(ProcessSettings()))
+
+
 def plant_specs(preset='paper_lab', environment='rubber'):
-    """Return the plant node's rows: the selectors, the preset's fields, PlantNodeSettings."""
+    """Return the plant node's rows: the selectors, then :func:`plant_selected_specs`."""
     return (plant_selector_specs(preset, environment)
-            + [s for s in plant_physical_specs(preset, environment) if s.name != 'environment']
-            + dataclass_specs(PlantNodeSettings()))
+            + plant_selected_specs(preset, environment))
 
 
 NODE_SPECS = {

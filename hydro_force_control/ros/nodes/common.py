@@ -558,6 +558,7 @@ def _run(node_class, argv, exe, name):
             kind = executor_kind(getattr(node, 'lockstep', False))
             executor = make_executor(kind)
             add_to_executor(executor, kind, node)
+            set_realtime_priority(_declared(node, 'realtime_priority', 0))
             freeze_startup_objects()
             # Wakes the executor so that the loop sees a stop request (the handler cannot
             # interrupt the wait); steady, so a stalled /clock does not stop it.
@@ -590,6 +591,37 @@ def _run(node_class, argv, exe, name):
 
 def _no_op():
     pass
+
+
+def _declared(node, name, default):
+    return node.get_parameter(name).value if node.has_parameter(name) else default
+
+
+def set_realtime_priority(priority):
+    """
+    Put every thread of this process under SCHED_FIFO at ``priority`` (0: leave them alone).
+
+    Every thread, not only the calling one: the DDS receive and event threads already exist
+    when the node's parameters are known, and threads made later inherit the policy of the one
+    that makes them. What ``chrt -f PRIORITY`` does from outside. Raises :class:`ConfigError`
+    (one line: the node refuses to start) when the system does not allow it, since a rig that
+    asked for a real-time priority and runs without one would meet its timing only when the
+    machine is idle.
+    """
+    if not priority:
+        return
+    param = os.sched_param(priority)
+    try:
+        for tid in sorted(int(t) for t in os.listdir('/proc/self/task')):
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            except ProcessLookupError:      # a thread that ended meanwhile
+                pass
+    except PermissionError:
+        raise ConfigError(
+            f'realtime_priority {priority}: SCHED_FIFO not permitted (needs CAP_SYS_NICE or an '
+            "rtprio limit >= the priority, e.g. '@realtime - rtprio 99' in "
+            '/etc/security/limits.conf; 0 runs without it)') from None
 
 
 #: How long a stopping node waits for its last valve command (u = 0) to be acknowledged by

@@ -31,8 +31,8 @@ from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
                                                   drop_event_handlers, ERROR, finite, OK,
                                                   ParameterGlue, publisher, QosWatch, run, seconds,
                                                   subscription, WARN)
-from hydro_force_control.ros.parameters import (dataclass_from_values, dataclass_specs,
-                                                plant_physical_specs, plant_selector_specs,
+from hydro_force_control.ros.parameters import (dataclass_from_values, plant_physical_specs,
+                                                plant_selected_specs, plant_selector_specs,
                                                 PlantNodeSettings)
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.plant import HydraulicPlant, PlantParams
@@ -64,9 +64,10 @@ class PlantNode(Node):
         preset = sel.config
         # Physical parameters are fixed for a run (a running integration cannot change its
         # model consistently); the node settings keep their own read-only flags.
-        physical = [s._replace(read_only=True) for s in plant_physical_specs(
-            sel.values['preset'], sel.values['environment']) if s.name != 'environment']
-        self.glue = ParameterGlue(self, physical + dataclass_specs(PlantNodeSettings()),
+        physical = {s.name for s in plant_physical_specs()}
+        rows = [s._replace(read_only=True) if s.name in physical else s
+                for s in plant_selected_specs(sel.values['preset'], sel.values['environment'])]
+        self.glue = ParameterGlue(self, rows,
                                   lambda v: (dataclass_from_values(preset, v),
                                              dataclass_from_values(PlantNodeSettings(), v)))
         self.params, self.settings = self.glue.config
