@@ -205,3 +205,28 @@ def test_runtime_set_reaches_both_parameter_groups_of_the_plant(ros):
     assert results[0].successful, results[0].reason
     assert not results[1].successful and "'lockstep_timeout'" in results[1].reason
     assert not results[2].successful and 'read-only' in results[2].reason
+
+
+def test_a_runtime_lockstep_timeout_applies_from_the_next_step(ros, capfd):
+    # The plant accepted the write and kept waiting its start-up value for every step.
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import FluidPressure, JointState
+    from std_msgs.msg import Float64
+    plant = ros.add(PlantNode(context=ros.context, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('lockstep_timeout', value=1.0),
+        Parameter('lockstep_start_delay', value=0.0)]))
+    io = ros.node('lockstep_peer')
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    steps = []
+    for topic, kind in (('head_pressure', FluidPressure), ('rod_pressure', FluidPressure),
+                        ('joint_states', JointState)):
+        io.create_subscription(kind, topic, lambda m: steps.append(time.monotonic()), reliable)
+    io.create_publisher(Float64, 'valve_command_delayed', reliable)   # never publishes
+    assert ros.spin_until(lambda: steps, 10.0)
+    assert plant.set_parameters([Parameter('lockstep_timeout', value=0.1)])[0].successful
+    assert ros.spin_until(lambda: plant.timeouts >= 3, 10.0)
+    assert plant.settings.lockstep_timeout == 0.1
+    # The step after the change waits 0.1 s, not 1 s: its deadline is 0.1 s after its sensors.
+    assert plant._deadline - time.monotonic() <= 0.1 + 1e-9
+    assert 'parameters applied at step 1: lockstep_timeout = 0.1 s (was 1 s)' in \
+        capfd.readouterr().err

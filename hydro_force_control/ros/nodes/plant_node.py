@@ -260,7 +260,20 @@ class PlantNode(Node):
         self.pub_clock.publish(msg)
         return msg.clock
 
+    def _apply_pending(self):
+        # lockstep_timeout is the one writable row (the rest is fixed for a run): a change
+        # applies from the next step's deadline on.
+        cfg = self.glue.take_pending()
+        if cfg is None:
+            return
+        old, self.settings = self.settings, cfg[1]
+        if self.settings.lockstep_timeout != old.lockstep_timeout:
+            self.get_logger().info(
+                f'parameters applied at step {self.k}: lockstep_timeout = '
+                f'{self.settings.lockstep_timeout:g} s (was {old.lockstep_timeout:g} s)')
+
     def _publish_step(self):
+        self._apply_pending()
         stamp = self._publish_clock(self.k * self.period)
         self._publish_sensors(stamp)
         self._deadline = time.monotonic() + self.settings.lockstep_timeout
