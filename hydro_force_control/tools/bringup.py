@@ -145,6 +145,14 @@ def create_nodes(context, arguments, extra_files=None):
                 nodes[entry.name] = cls(context=context, cli_args=cli)
             except (ParamsError, ConfigError, ParameterException) as e:
                 raise BringupError(f'{entry.name}: {" ".join(str(e).split())}') from None
+        # One process: the highest realtime_priority a node asks for applies to all of it.
+        from hydro_force_control.ros.nodes.common import set_realtime_priority
+        priority, name = max((n.get_parameter('realtime_priority').value, k)
+                             for k, n in nodes.items())
+        try:
+            set_realtime_priority(priority)
+        except ConfigError as e:
+            raise BringupError(f'{name}: {e}') from None
     except BaseException:
         for node in nodes.values():
             node.destroy_node()
@@ -760,8 +768,9 @@ def main(argv=None):
             c = scenario.controller
             print(f'bringup: {scenario.name}: deadtime {scenario.deadtime:g} s, T^_d '
                   f'{c.estimated_deadtime:g} s, {scenario.algorithm} (stabilizer '
-                  f'{"on" if c.stabilizer_enabled else "off"}), plant {args.preset or "preset"} '
-                  f'{scenario.plant.environment}, {scenario.duration:g} s', file=sys.stderr)
+                  f'{"on" if c.stabilizer_enabled else "off"}), plant '
+                  f'{args.preset or "of the scenario"}, {scenario.plant.environment}, '
+                  f'{scenario.duration:g} s', file=sys.stderr)
         if scenario is None and args.duration is None:
             args.duration = math.inf
         arguments = {k: getattr(args, k) for k in LAUNCH_ARGUMENTS if k != 'lockstep'}

@@ -281,3 +281,28 @@ def test_a_lockstep_bag_that_lacks_messages_is_reported(tmp_path):
     missing = bringup._bag_missing(path, 10)
     assert '/valve_command' not in missing
     assert missing['/plant/truth'] == 11 and missing['/head_pressure'] == 10
+
+
+def test_single_process_applies_a_refused_realtime_priority_as_an_error(tmp_path):
+    # One process runs all three nodes: a node's realtime_priority is the process's, and a
+    # system that refuses it stops the run with one line (as a node process does).
+    import ctypes
+    import resource
+
+    def without_realtime():
+        resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+        ctypes.CDLL(None, use_errno=True).prctl(24, 23, 0, 0, 0)    # drop CAP_SYS_NICE
+    params = tmp_path / 'plant.yaml'
+    params.write_text('plant:\n  ros__parameters:\n    realtime_priority: 30\n')
+    scenario = tmp_path / 'short.yaml'
+    scenario.write_text('scenario:\n  deadtime: 0.05\n  duration: 1.0\n')
+    result = subprocess.run(
+        [sys.executable, '-m', 'hydro_force_control.tools.bringup', '--scenario', str(scenario),
+         '--lockstep', '--single-process', '--plant-params', str(params)],
+        capture_output=True, text=True, timeout=120, env=os.environ.copy(),
+        preexec_fn=without_realtime)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    errors = [line for line in result.stderr.splitlines() if 'error' in line]
+    assert len(errors) == 1 and 'Traceback' not in result.stderr, result.stderr
+    assert errors[0].startswith('bringup: error: plant: realtime_priority 30: SCHED_FIFO not '
+                                'permitted'), errors
