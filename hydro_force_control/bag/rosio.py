@@ -232,11 +232,34 @@ class BagRecorder:
             return
         from rclpy.parameter import parameter_value_to_python
         values = {n: parameter_value_to_python(v) for n, v in zip(self._names, result.values)}
+        values = self._carry_target_scenario(values)
         self.parameters = values
         text = storage.params_file_text(values)
         self.writer.set_custom_data(storage.PARAMS_KEY, text)
         # Written now so that a killed recorder's bag keeps them (reindex restores them).
         (Path(self.writer.path) / storage.PARAMS_SIDECAR).write_text(text + '\n')
+
+    def _carry_target_scenario(self, values):
+        # The controller's target_scenario is often a temporary file (bringup writes one per
+        # lockstep run and deletes it when the run ends): the bag carries a copy and its
+        # parameters name the copy, so they start a controller (--params-file) and replay after
+        # the original is gone. A relative path is the controller's, relative to a working
+        # directory this process need not share: it is not guessed at.
+        source = values.get('target_scenario')
+        if not isinstance(source, str) or not source:
+            return values
+        copy = Path(self.writer.path) / storage.TARGET_SCENARIO_FILE
+        why = '' if Path(source).is_absolute() else 'a relative path'
+        if not why:
+            try:
+                copy.write_bytes(Path(source).read_bytes())
+            except OSError as e:
+                why = e.strerror or str(e)
+        if why:
+            self.log(f'bag record: warning: target_scenario {source!r} not copied into the bag '
+                     f'({why}): the recorded parameters name it as it is')
+            return values
+        return {**values, 'target_scenario': str(copy.resolve())}
 
     def destroy(self):
         """Destroy the node (the writer is closed by the caller)."""

@@ -36,6 +36,9 @@ import yaml
 # the recorder writes as soon as it has them, so that a killed recorder's bag keeps them.
 PARAMS_KEY = 'hydro_force_control.controller_parameters'
 PARAMS_SIDECAR = 'controller_parameters.yaml'
+# The copy of the controller's ``target_scenario`` file a bag carries (the recorded parameters
+# name it): the original is often a temporary file (bringup's) gone when the run ends.
+TARGET_SCENARIO_FILE = 'target_scenario.yaml'
 ROS_DISTRO = 'jazzy'
 # A duration of "infinity" as rmw reports it (and Jazzy writes it): 2^63 - 1 ns.
 INFINITE_NS = 2 ** 63 - 1
@@ -324,7 +327,9 @@ def recorded_parameters(path):
     """
     Return the controller parameters recorded with the bag (``{}`` if none).
 
-    Reads the ROS params-file layout and, for bags of earlier versions, a flat mapping.
+    Reads the ROS params-file layout and, for bags of earlier versions, a flat mapping. A
+    ``target_scenario`` that names the bag's own copy (:data:`TARGET_SCENARIO_FILE`) names it
+    where the bag is now (a bag moved or copied since it was recorded).
     """
     text = custom_data(path).get(PARAMS_KEY)
     sidecar = Path(path) / PARAMS_SIDECAR
@@ -343,7 +348,13 @@ def recorded_parameters(path):
         (block,) = values.values()
         if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
             values = block['ros__parameters']
-    return dict(values)
+    values = dict(values)
+    carried = Path(path) / TARGET_SCENARIO_FILE
+    scenario = values.get('target_scenario')
+    if isinstance(scenario, str) and Path(scenario).name == TARGET_SCENARIO_FILE \
+            and carried.is_file():
+        values['target_scenario'] = str(carried.resolve())
+    return values
 
 
 # --------------------------------------------------------------------------- reindex

@@ -15,7 +15,7 @@ crosses from one side of the settling band to the other (an oscillation about th
 it; a creep towards it never does).
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 import math
 
 import numpy as np
@@ -23,7 +23,9 @@ import numpy as np
 STEADY_WINDOW = 2.0          # s, the last part of each plateau
 BAND_FRACTION = 0.05         # settling band: 5 % of the step ...
 BAND_MIN = 10.0              # ... but at least 10 N
-TARGET_LAG_MAX = 0.25        # s, longest delivery delay of a target step still a plateau
+# s: a target step delivered later than this is still measured (from the profile's edge, the
+# delay included), but ``evaluate`` reports the delay (``target_lag_max``) and bringup warns.
+TARGET_LAG_MAX = 0.1
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,7 @@ class Plateau:
     end: float
     target: float
     step: float
+    target_lag: float        # from the profile's edge to the first sample of f_d at the level
     settling_time: float     # nan when the force never stays inside the band
     overshoot_pct: float
     steady_rms: float
@@ -79,17 +82,49 @@ def _plateaus(trace, scenario):
     return [(a, b) for a, b in zip(bounds, bounds[1:]) if b - a > 1e-9]
 
 
+def ordered(trace):
+    """
+    Return ``trace`` with its samples in time order, one per stamp (the trace itself if so).
+
+    A trace recorded over DDS may hold a sample twice under one stamp or out of order; every
+    metric here assumes strictly increasing times. Of samples with equal stamps the first is
+    kept; samples with a non-finite time are dropped.
+    """
+    t = np.asarray(trace.t, dtype=float)
+    if len(t) < 2 or (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0.0)):
+        return trace
+    index = np.flatnonzero(np.isfinite(t))
+    index = index[np.argsort(t[index], kind='stable')]
+    keep = np.ones(len(index), dtype=bool)
+    keep[1:] = np.diff(t[index]) > 0.0
+    index = index[keep]
+    return type(trace)(**{f.name: np.asarray(getattr(trace, f.name))[index]
+                          for f in fields(trace)})
+
+
 def dominant_frequency(t, x, min_cycles=1.5):
     """
     Return the frequency (Hz) of the largest spectral peak of ``x(t)`` (mean removed).
 
     The signal is zero-padded eight-fold for a finer peak location; nan when ``x`` is flat or
-    the window holds fewer than ``min_cycles`` cycles of the peak.
+    the window holds fewer than ``min_cycles`` cycles of the peak. Samples that are not evenly
+    spaced (a real-time trace: cycle jitter, lost messages) are first interpolated onto an even
+    grid at their median spacing.
     """
-    x = np.asarray(x, dtype=float) - np.mean(x)
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if len(x) < 8:
+        return math.nan
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    if not dt > 0.0:
+        return math.nan
+    if np.max(np.abs(steps - dt)) > 1e-6 * dt:
+        grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
+        x = np.interp(grid, t, x)
+    x = x - np.mean(x)
     if len(x) < 8 or np.ptp(x) <= 1e-9:
         return math.nan
-    dt = float(t[1] - t[0])
     n = 8 * len(x)
     spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x)), n))
     freqs = np.fft.rfftfreq(n, dt)
@@ -99,8 +134,26 @@ def dominant_frequency(t, x, min_cycles=1.5):
     return float(peak)
 
 
+def latest_arrival(length):
+    """
+    Return how late (s) a plateau of ``length`` s may receive its level and still count.
+
+    Within the first half of the plateau, and for one longer than twice the steady window
+    before that window begins (its steady metrics then measure the new level only).
+    """
+    return length / 2.0 if length <= 2.0 * STEADY_WINDOW else length - STEADY_WINDOW
+
+
 def plateau_metrics(trace, scenario):
-    """Return a list of :class:`Plateau` for the constant-target segments after the start."""
+    """
+    Return a list of :class:`Plateau` for the constant-target segments after the start.
+
+    A segment between two profile edges is a plateau when the trace's ``f_d`` holds the
+    profile's level from some sample to the segment's end, from no later than
+    :func:`latest_arrival` after the edge (a target delivered late, as over DDS, is still
+    measured from the edge; ``target_lag`` says how late it came).
+    """
+    trace = ordered(trace)
     result = []
     previous_target = None
     for a, b in _plateaus(trace, scenario):
@@ -111,13 +164,17 @@ def plateau_metrics(trace, scenario):
         if scenario.target.kind != 'steps':
             continue  # not a constant segment (chirp)
         # The plateau's target is the profile's level. Over DDS the controller receives the
-        # step a few tens of ms after the edge: the segment counts once the trace holds the
-        # level to its end, and settling is still measured from the edge (latency included).
+        # step some tens of ms after the edge (on a loaded machine more): the segment counts
+        # once the trace holds the level to its end, and settling is still measured from the
+        # edge (latency included). Only a level that never holds, or arrives so late that the
+        # plateau would mostly measure the old target's response, makes no plateau.
         target = float(scenario.target(a))
-        reached = np.nonzero(trace.f_d[mask] == target)[0]
-        if (len(reached) == 0 or not np.all(trace.f_d[mask][reached[0]:] == target)
-                or t[reached[0]] - a > TARGET_LAG_MAX):
+        differs = np.flatnonzero(trace.f_d[mask] != target)
+        first = differs[-1] + 1 if len(differs) else 0
+        if first >= len(t) or t[first] - a > latest_arrival(b - a) + 1e-9:
             continue
+        lag = float(t[first] - a)
+        lag = lag if lag > 1e-9 else 0.0    # a sample on the edge (k T vs. the edge's time)
         # The first plateau's step starts from the force at activation, later ones from the
         # previous target.
         step = target - (float(f[0]) if previous_target is None else previous_target)
@@ -141,7 +198,7 @@ def plateau_metrics(trace, scenario):
             overshoot = 0.0
         e_s = err[steady]
         result.append(Plateau(
-            start=a, end=b, target=target, step=step, settling_time=settling,
+            start=a, end=b, target=target, step=step, target_lag=lag, settling_time=settling,
             overshoot_pct=overshoot, steady_rms=float(np.sqrt(np.mean(e_s ** 2))),
             steady_bias=float(np.mean(e_s)), oscillation=float(np.ptp(f[steady]) / 2.0),
             frequency=dominant_frequency(t[steady], f[steady])))
@@ -156,6 +213,7 @@ def step_responses(trace, scenario):
     """
     out = []
     deadtime = scenario.deadtime
+    trace = ordered(trace)
     for p in plateau_metrics(trace, scenario):
         mask = (trace.t >= p.start - 1e-9) & (trace.t < p.end - 1e-9)
         t, err = trace.t[mask], trace.f[mask] - p.target
@@ -247,8 +305,10 @@ def evaluate(trace, scenario):
     ``overshoot_max_pct``, ``steady_rms_max`` / ``steady_bias_max_abs`` / ``oscillation_max`` (N),
     ``frequency`` (Hz, of the worst-oscillating plateau), ``contact_losses``,
     ``relief_fraction``, ``stabilizer_active_fraction``, ``max_abs_velocity`` (m/s),
-    ``max_force`` (N), ``first_overshoot_pct``.
+    ``max_force`` (N), ``first_overshoot_pct``, ``target_lag_max`` (s: the longest delay from
+    a profile edge to the trace's ``f_d`` at the level; 0 offline and in lockstep).
     """
+    trace = ordered(trace)
     out = {'name': scenario.name}
     if scenario.command is not None:
         delays = onset_delays(trace, scenario)
@@ -268,7 +328,8 @@ def evaluate(trace, scenario):
             steady_rms_max=max(p.steady_rms for p in plateaus),
             steady_bias_max_abs=max(abs(p.steady_bias) for p in plateaus),
             oscillation_max=worst.oscillation,
-            frequency=worst.frequency)
+            frequency=worst.frequency,
+            target_lag_max=max(p.target_lag for p in plateaus))
     out.update(
         contact_losses=contact_losses(trace, scenario),
         relief_fraction=float(np.mean(trace.at_relief[active])) if active.any() else 0.0,

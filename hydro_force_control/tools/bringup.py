@@ -303,6 +303,10 @@ class Recorder:
     def _on_truth(self, msg):
         self._record(self.truths, msg.data)
 
+    def clock_now(self):
+        """Return this node's clock (s): the system clock in real time, as the nodes'."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
     def publish_target(self, value):
         """Publish a target force (N)."""
         self.pub_target.publish(self.Float64(data=float(value)))
@@ -551,10 +555,18 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
                 raise BringupError(f'node(s) exited during startup: {", ".join(dead)}')
             if time.monotonic() > deadline:
                 raise BringupError(f'no active controller state within {startup_timeout} s')
-        t0 = (recorder.first_state if lockstep else recorder.first_active)[0]
         wall0 = time.monotonic()
+        if lockstep:
+            t0 = recorder.first_state[0]
+        else:
+            # The scenario's clock starts now, and the trace's time base must be the same
+            # instant on the controller's clock (its ~/state stamps are node time, the system
+            # clock in real time, as this node's). The first active state's stamp is not that:
+            # DDS discovery can deliver the first truth a second after it (measured 1.09 and
+            # 1.16 s), and every profile edge then lay that much after its plateau's start.
+            t0 = recorder.clock_now()
         steps = int(round(duration / period)) if math.isfinite(duration) else None
-        last_pub = -math.inf
+        last_pub, last_value = -math.inf, None
         while True:
             executor.spin_once(timeout_sec=0.01)
             now_wall = time.monotonic()
@@ -564,13 +576,16 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
                 if now_wall - wall0 > max(60.0, duration * 2.0):
                     raise BringupError('lockstep run stalled')
             else:
-                elapsed = now_wall - wall0
-                if elapsed >= duration:
+                if now_wall - wall0 >= duration:
                     break
+                # The profile on the trace's clock (t = node time - t0).
+                elapsed = recorder.clock_now() - t0
                 value = (scenario.target(elapsed) if scenario is not None else target)
-                if value is not None and now_wall - last_pub >= 0.02:
+                # A new level goes out at once (an edge is not held back to the next 20 ms
+                # repetition); the repetitions cover a lost sample and a late subscriber.
+                if value is not None and (value != last_value or now_wall - last_pub >= 0.02):
                     recorder.publish_target(value)
-                    last_pub = now_wall
+                    last_pub, last_value = now_wall, value
             if progress is not None:
                 progress(recorder)
             dead = [n for n, p in procs.items() if p.poll() is not None]

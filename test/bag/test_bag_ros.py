@@ -8,6 +8,7 @@ with the type description files the Jazzy wheels install.
 import json
 import os
 from pathlib import Path
+import shutil
 import signal
 import subprocess
 import sys
@@ -98,6 +99,40 @@ def test_recorded_run_reads_back_with_rosbags_as_jazzy_writes_it(lockstep_bag):
     params = recorded['controller']['ros__parameters']
     assert params['proxy_viscosity'] == 10000.0 and params['lockstep'] is True
     assert storage.load_params_files([lockstep_bag / storage.PARAMS_SIDECAR]) == params
+
+
+def test_the_bag_carries_its_target_scenario_after_bringups_temp_dir_is_gone(
+        lockstep_bag, ros, tmp_path):
+    # Issue 11 item 4: the recorded target_scenario was bringup's temporary file, deleted when
+    # the run ended, so the recorded parameters started no controller.
+    from hydro_force_control.ros.nodes.controller_node import ControllerNode
+    from hydro_force_control.sim.scenario import Scenario
+    scenario = Scenario.from_yaml(lockstep_bag.parent / 'short.yaml')
+    sidecar = lockstep_bag / storage.PARAMS_SIDECAR
+    recorded = storage.load_params_files([sidecar])['target_scenario']
+    carried = lockstep_bag / storage.TARGET_SCENARIO_FILE
+    assert Path(recorded).is_file() and Path(recorded) == carried.resolve()
+    assert storage.recorded_parameters(lockstep_bag)['target_scenario'] == recorded
+    # The recorded parameters start a controller that runs the scenario's profile from its
+    # start time.
+    node = ros.add(ControllerNode(context=ros.context, cli_args=[
+        '--ros-args', '--params-file', str(sidecar)]))
+    assert node.loop.profile == scenario.target
+    assert node.loop.supervisor.start_time == pytest.approx(scenario.start_time)
+    # A bag moved elsewhere names its own copy, and replays with it to the recorded commands.
+    moved = tmp_path / 'moved'
+    shutil.copytree(lockstep_bag, moved)
+    params = storage.recorded_parameters(moved)
+    assert params['target_scenario'] == str((moved / storage.TARGET_SCENARIO_FILE).resolve())
+    out = tmp_path / 'replayed'
+    assert bag.main(['replay', str(moved), '--out', str(out)]) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['parameters'] == 'recorded' and metrics['max_abs_du'] == 0.0
+    result = replay.replay(recording.Recording(moved), replay.replay_config(params))
+    t, f_d = result.columns['t'], result.columns['f_d']
+    active = result.columns['active'] == 1.0
+    assert active.any()
+    np.testing.assert_array_equal(f_d[active], [scenario.target(x) for x in t[active]])
 
 
 def test_lockstep_recording_is_stamped_in_simulated_time(lockstep_bag):

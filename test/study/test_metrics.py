@@ -194,3 +194,90 @@ def test_a_creep_that_never_reaches_the_target_has_no_swing_and_no_flips():
                   - 500.0 * np.exp(-(t - 7.0) / 0.1))
     _, overshoot = step_responses(make_trace(t, f2, f_d), s)
     assert overshoot.flips == 1 and math.isnan(overshoot.flip_frequency)
+
+
+# A real-time trace (bringup over DDS) next to a simulated one: its samples come at the
+# controller's jittered cycle times, some twice under one stamp or lost, and each target step
+# reaches f_d tens of ms after the profile's edge (hundreds on a loaded machine). Issue 11: the
+# bringup run then lacked the plateau metrics, or reported a frequency off by the jitter.
+LATE = 0.3      # s: beyond the 0.25 s the plateaus once tolerated
+
+
+def _late_runs():
+    # The same loop run on a profile whose edges come LATE s after those of the scenario the
+    # metrics are asked for: the trace of a controller that received every step late.
+    # E3 at 0.3 s (stabilizer on) with 5 s plateaus.
+    levels, times = [0.0, 200.0, 700.0, 200.0], np.array([0.0, 1.0, 6.0, 11.0])
+    on_time = Scenario(start_time=1.0, duration=16.0, deadtime=0.3,
+                       target=TargetProfile.steps(levels, times))
+    late = dataclasses.replace(on_time, start_time=1.0 + LATE, target=TargetProfile.steps(
+        levels, np.r_[0.0, times[1:] + LATE]))
+    return on_time, late, simulate(late)
+
+
+def _jittered(trace, seed=11):
+    # Resample at cycle times that jitter 2-18 ms apart (mean 10 ms), drop 100 ms of samples,
+    # repeat some stamps, and deliver two samples out of order.
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(np.r_[trace.t[0], 0.004, rng.uniform(0.002, 0.018, 2 * len(trace))])
+    t = t[(t <= trace.t[-1]) & ~((t > 5.0) & (t < 5.1))]
+    index = np.minimum(np.searchsorted(trace.t, t, side='right') - 1, len(trace) - 1)
+    arrays = {}
+    for name in TRACE_FIELDS:
+        value = np.asarray(getattr(trace, name))
+        arrays[name] = (np.interp(t, trace.t, value) if value.dtype == float and name != 'f_d'
+                        else value[index])
+    arrays['t'] = t
+    order = np.arange(len(t))
+    order = np.r_[order[:300], order[300:400:7], order[300:]]   # 15 stamps twice
+    order[[500, 501]] = order[[501, 500]]
+    return Trace(**{k: v[order] for k, v in arrays.items()})
+
+
+def test_late_target_steps_keep_every_plateau_and_report_the_lag():
+    on_time, late, trace = _late_runs()
+    reference = evaluate(trace, late)
+    got = evaluate(trace, on_time)
+    assert set(got) == set(reference)
+    assert got['target_lag_max'] == pytest.approx(LATE, abs=1e-9)
+    assert reference['target_lag_max'] == 0.0
+    for p, q in zip(got['plateaus'], reference['plateaus']):
+        assert p['target'] == q['target'] and p['target_lag'] == pytest.approx(LATE, abs=1e-9)
+        # Measured from the profile's edge: the delivery delay is part of the settling time.
+        assert p['settling_time'] == pytest.approx(q['settling_time'] + LATE, abs=1e-9,
+                                                   nan_ok=True)
+    # The steps and what the force does after them are the same run.
+    assert got['overshoot_max_pct'] == pytest.approx(reference['overshoot_max_pct'], rel=0.01)
+
+
+def test_a_real_time_trace_gives_the_metrics_of_its_simulated_twin():
+    on_time, late, trace = _late_runs()
+    reference = evaluate(trace, on_time)
+    got = evaluate(_jittered(trace), on_time)
+    assert set(got) == set(reference)
+    assert got['target_lag_max'] == pytest.approx(LATE, abs=0.02)
+    assert got['settling_time_max'] == pytest.approx(reference['settling_time_max'], abs=0.02,
+                                                     nan_ok=True)
+    for key in ('overshoot_max_pct', 'first_overshoot_pct'):
+        assert got[key] == pytest.approx(reference[key], abs=1.0)
+    for key in ('steady_rms_max', 'steady_bias_max_abs', 'oscillation_max'):
+        assert got[key] == pytest.approx(reference[key], rel=0.1, abs=0.5)
+    steps = [s.step for s in step_responses(_jittered(trace), on_time)]
+    assert steps == pytest.approx([s.step for s in step_responses(trace, on_time)], abs=1.0)
+
+
+def test_duplicated_and_unordered_stamps_do_not_change_the_metrics():
+    on_time, _, trace = _late_runs()
+    n = len(trace)
+    order = np.r_[np.arange(n)[:400], np.arange(n)[350:400], np.arange(n)[400:]]
+    order[[600, 601]] = order[[601, 600]]
+    shuffled = Trace(**{f: np.asarray(getattr(trace, f))[order] for f in TRACE_FIELDS})
+    assert evaluate(shuffled, on_time) == evaluate(trace, on_time)
+
+
+def test_dominant_frequency_of_unevenly_spaced_samples():
+    # Cycle jitter: the first two samples 4 ms apart, the rest 2-18 ms (a 10 ms mean).
+    rng = np.random.default_rng(3)
+    t = np.cumsum(np.r_[0.0, 0.004, rng.uniform(0.002, 0.018, 400)])
+    x = 30.0 * np.sin(2.0 * math.pi * 3.0 * t)
+    assert dominant_frequency(t, x) == pytest.approx(3.0, abs=0.1)
