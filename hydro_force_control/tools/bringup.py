@@ -805,6 +805,12 @@ def main(argv=None):
         summary['final_target_n'] = float(trace.f_d[-1])
     if args.record:
         summary['bag'] = args.record
+    lag = (metrics or {}).get('target_lag_max', 0.0)
+    from hydro_force_control.study.metrics import TARGET_LAG_MAX
+    if lag > TARGET_LAG_MAX:
+        print(f'bringup: warning: a target step reached the controller {lag:.3f} s after its '
+              f'edge (more than {TARGET_LAG_MAX:g} s): the machine is too loaded for the '
+              'real-time run; its settling times include the delay', file=sys.stderr)
     if metrics is not None:
         summary['metrics'] = {k: v for k, v in metrics.items() if not isinstance(v, list)}
     print(json.dumps(strict_json(summary), indent=2, allow_nan=False))

@@ -165,21 +165,57 @@ def _bringup(scenario, *args):
     return _strict(result.stdout)
 
 
-def test_bringup_prints_strict_json_with_the_same_metrics_in_real_time_and_lockstep(tmp_path):
-    scenario = tmp_path / 'short.yaml'
-    scenario.write_text(
-        'scenario:\n  deadtime: 0.0\n  start_time: 0.2\n  duration: 4.0\n'
-        '  target: {steps: {levels: [0.0, 600.0, 300.0], times: [0.0, 0.2, 2.0]}}\n')
-    lockstep = _bringup(scenario, '--lockstep')
-    assert lockstep['samples'] == 400 and lockstep['exit_codes'] == {
+# E3-like at a short deadtime whose plateaus settle in lockstep (T^_d = T_d = 0.05 s): every
+# plateau metric exists. Issue 11 item 1: the real-time run lacked them in 4 of 6 runs.
+SHORT = ('scenario:\n  deadtime: 0.05\n  start_time: 0.2\n  duration: 6.0\n'
+         '  controller: {estimated_deadtime: 0.05}\n'
+         '  target: {steps: {levels: [0.0, 300.0, 600.0], times: [0.0, 0.2, 3.0]}}\n')
+# Real time against lockstep, 11 runs on the shared 2-core machine (5 as it was, 6 beside 1.5
+# cores of busy loops; docs/ros.md "bringup"): max_force differed by at most 17.5 N and the
+# target steps arrived at most 0.032 s late. The plateau values did not agree: the overshoot
+# was 5.0-35.3 % against lockstep's 3.8 % (the DDS chain adds up to a cycle per hop to the
+# relay's T_d, and offline 10 ms more deadtime alone gives 17.5 %), settling 0.33-0.79 s
+# against 0.41 s, steady RMS 2.2-3.8 N against 2.1 N (77 N in a run the load starved).
+MAX_FORCE_TOLERANCE = 30.0      # N, 5 % of the 600 N step
+
+
+@pytest.fixture(scope='module')
+def bringup_runs(tmp_path_factory):
+    """Return the summaries of the SHORT scenario run in lockstep and in real time."""
+    scenario = tmp_path_factory.mktemp('bringup') / 'short.yaml'
+    scenario.write_text(SHORT)
+    return _bringup(scenario, '--lockstep'), _bringup(scenario)
+
+
+def test_bringup_prints_strict_json_with_the_same_metrics_in_real_time_and_lockstep(
+        bringup_runs):
+    from hydro_force_control.study.metrics import TARGET_LAG_MAX
+    lockstep, real_time = bringup_runs      # both parsed strictly (_strict: no NaN)
+    assert lockstep['samples'] == 600 and lockstep['exit_codes'] == {
         'controller': 0, 'deadtime_relay': 0, 'plant': 0}
-    real_time = _bringup(scenario)
-    # Strict JSON in real time too, with the run's metrics. Whether every plateau metric is
-    # present depends on when the loaded machine delivers the steps (issue 11 item 1 stays open:
-    # a CI run on a loaded machine had none), so only the run-wide keys are asserted here.
-    assert {'contact_losses', 'max_force', 'name'} <= set(real_time['metrics'])
-    for key in ('first_overshoot_pct', 'settling_time_max', 'overshoot_max_pct'):
-        assert key in lockstep['metrics']
+    assert real_time['exit_codes'] == lockstep['exit_codes']
+    ls, rt = lockstep['metrics'], real_time['metrics']
+    assert set(rt) == set(ls)
+    # Every plateau was measured in both (null: a plateau that never settled, as a run the
+    # load starved of cycles did once in real time).
+    plateau_keys = ('first_overshoot_pct', 'overshoot_max_pct', 'steady_rms_max',
+                    'steady_bias_max_abs', 'oscillation_max')
+    assert all(ls[k] is not None and rt[k] is not None for k in plateau_keys)
+    assert ls['settling_time_max'] is not None
+    # The values that agree however loaded the machine (see above).
+    assert ls['target_lag_max'] == 0.0 and rt['target_lag_max'] <= TARGET_LAG_MAX
+    assert rt['contact_losses'] == ls['contact_losses'] == 0
+    assert rt['max_force'] == pytest.approx(ls['max_force'], abs=MAX_FORCE_TOLERANCE)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'real time adds up to a cycle per DDS hop to the deadtime: overshoot 5.0-35.3 % vs 3.8 % '
+    'in lockstep, settling 0.33-0.79 s vs 0.41 s, steady RMS 2.2-77 N vs 2.1 N (11 runs)'))
+def test_bringup_plateau_values_agree_in_real_time_and_lockstep(bringup_runs):
+    ls, rt = (run['metrics'] for run in bringup_runs)
+    assert rt['first_overshoot_pct'] == pytest.approx(ls['first_overshoot_pct'], abs=1.0)
+    assert rt['settling_time_max'] == pytest.approx(ls['settling_time_max'], abs=0.05)
+    assert rt['steady_rms_max'] == pytest.approx(ls['steady_rms_max'], abs=0.5)
 
 
 def test_launch_and_bringup_share_the_node_table():
