@@ -401,9 +401,9 @@ def _chirp_figure(plt, results):
     target = results[0].scenario.target
     windows = chirp_zoom_windows(target)
     n_rows = 1 + len(windows) + 3
-    fig, axes = plt.subplots(n_rows, len(results), figsize=(6.0 * len(results) + 1.0,
-                                                           1.9 * n_rows + 1.0),
-                             squeeze=False, layout='constrained')
+    size = (6.0 * len(results) + 1.0, 1.9 * n_rows + 1.0)
+    fig, axes = plt.subplots(n_rows, len(results), figsize=size, squeeze=False,
+                             layout='constrained')
     force_rows = range(1 + len(windows))
     high = len(windows)                          # the highest-frequency window's row
     v_row, e_row, g_row = high + 1, high + 2, high + 3
