@@ -5,7 +5,8 @@ The paper's experiments E0-E5 as offline simulations, with a metrics table, repo
 the experiment files in ``config/scenarios`` (each a base ``scenario`` plus ``runs`` that
 override it), prints a metrics table, and writes ``DIR/report.md`` and ``DIR/<id>.png`` in the
 style of the paper's figures: force and target, position, proxy velocity before/after the
-stabilizer, and the energy ``V*_RE`` against ``V_D``.
+stabilizer, and the energy ``V*_RE`` against ``V_D`` (for the 300 s chirp of E5: the force
+envelope per cycle, zoomed windows at the table's frequencies, and gain and phase per cycle).
 """
 
 from concurrent.futures import ProcessPoolExecutor
