@@ -526,14 +526,45 @@ def _series(results, cid, controller, prior=None):
     return None
 
 
+def _save(fig, path):
+    plt = pyplot()
+    try:
+        fig.savefig(path, dpi=90)
+    finally:
+        plt.close(fig)
+
+
+def _plain_log_ticks(ax):
+    # Tick labels of a log axis as plain numbers (2, 0.5), not mathtext powers (2 x 10^0);
+    # of the minor ticks only the 2s, 3s and 5s are labelled, so the labels do not collide.
+    from matplotlib.ticker import FuncFormatter
+
+    def minor(value, _):
+        if value <= 0.0:
+            return ''
+        mantissa = round(value / 10.0 ** math.floor(math.log10(value) + 1e-9))
+        return f'{value:g}' if mantissa in (2, 3, 5) else ''
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f'{value:g}'))
+    ax.yaxis.set_minor_formatter(FuncFormatter(minor))
+
+
 def plot_forces(results, config, gap, path):
     """Plot the force of the plotted controllers per (T_d, environment) at one gap."""
+    _save(forces_figure(results, config, gap), path)
+
+
+def forces_figure(results, config, gap):
+    """
+    Return the figure of :func:`plot_forces` (not saved; the caller closes it).
+
+    All panels share the time and force axes, so the deadtimes and blocks compare at a glance.
+    """
     plt = pyplot()
     fd = float(config['targets'][0])
     tds, envs = config['deadtimes'], config['environments']
     fig, axes = plt.subplots(len(tds), len(envs), figsize=(5.0 * len(envs) + 1,
                                                            2.6 * len(tds) + 1),
-                             squeeze=False)
+                             squeeze=False, sharex=True, sharey=True)
     for i, td in enumerate(tds):
         for j, env in enumerate(envs):
             ax = axes[i, j]
@@ -546,23 +577,28 @@ def plot_forces(results, config, gap, path):
                       if _series(results, cid, c) is not None), None)
             if s is not None:
                 ax.plot(s['t'], s['f_d'], 'k--', lw=0.7, label='f_d')
-                ax.axhline(PEAK_LIMIT * fd, color='0.6', lw=0.6, ls=':')
+                ax.axhline(PEAK_LIMIT * fd, color='0.6', lw=0.6, ls=':',
+                           label=f'{PEAK_LIMIT:g} f_d (peak goal)')
             ax.set_title(case_name(cid), fontsize=8)
-            ax.set_ylabel('f (N)', fontsize=8)
             ax.set_ylim(-0.3 * fd, 4.0 * fd)
             ax.tick_params(labelsize=7)
+        axes[i, 0].set_ylabel('f (N)', fontsize=8)
     axes[0, 0].legend(fontsize=6, ncol=2)
     for ax in axes[-1]:
         ax.set_xlabel('t (s)', fontsize=8)
-    fig.suptitle(f'First impact: f_d = {fd:g} N, gap {1e3 * gap:g} mm (dotted: 1.2 f_d)',
-                 fontsize=10)
+    fig.suptitle(f'First impact: f_d = {fd:g} N, gap {1e3 * gap:g} mm '
+                 f'(clipped at {4.0 * fd:g} N)', fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig
 
 
 def plot_estimates(results, config, path):
     """Plot ``K^_r / K_r`` and ``T^_d / T_tot`` against time from the wrong priors."""
+    _save(estimates_figure(results, config), path)
+
+
+def estimates_figure(results, config):
+    """Return the figure of :func:`plot_estimates` (not saved; the caller closes it)."""
     plt = pyplot()
     rec = config['recommended']
     fd = float(config['targets'][0])
@@ -586,22 +622,28 @@ def plot_estimates(results, config, path):
                           label=label)
         for i, name in enumerate(('K^_r / K_r', 'T^_d / T_tot')):
             ax = axes[i, j]
-            ax.axhspan(1 - ESTIMATE_TOLERANCE, 1 + ESTIMATE_TOLERANCE, color='0.9')
+            ax.axhspan(1 - ESTIMATE_TOLERANCE, 1 + ESTIMATE_TOLERANCE, color='0.9',
+                       label=f'within {ESTIMATE_TOLERANCE:.0%}')
             ax.set_yscale('log')
-            ax.set_ylabel(name, fontsize=8)
+            _plain_log_ticks(ax)
+            ax.set_ylabel(f'{name} (1)', fontsize=8)
             ax.legend(fontsize=6, ncol=2)
             ax.tick_params(labelsize=7)
         axes[0, j].set_title(f'{env}, f_d = {fd:g} N, gap {1e3 * gap:g} mm ({rec})',
                              fontsize=8)
         axes[1, j].set_xlabel('t (s)', fontsize=8)
-    fig.suptitle('Online estimates from wrong priors (grey: within 15 %)', fontsize=10)
+    fig.suptitle('Online estimates from wrong priors', fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig
 
 
 def plot_summary(results, config, path):
     """Plot peak / f_d of every controller and case, and the time ratio with its floor."""
+    _save(summary_figure(results, config), path)
+
+
+def summary_figure(results, config):
+    """Return the figure of :func:`plot_summary` (not saved; the caller closes it)."""
     plt = pyplot()
     ids = _case_ids(results)
     ctrls = _controllers(results)
@@ -611,9 +653,10 @@ def plot_summary(results, config, path):
         nominal = _nominal(results, ctrl)
         axes[0, 0].plot(x, [nominal.get(cid, {}).get('peak_ratio', math.nan) for cid in ids],
                         'o', ms=4, label=ctrl)
-    axes[0, 0].axhline(PEAK_LIMIT, color='k', lw=0.7, ls='--')
+    axes[0, 0].axhline(PEAK_LIMIT, color='k', lw=0.7, ls='--', label=f'goal {PEAK_LIMIT:g}')
     axes[0, 0].set_yscale('log')
-    axes[0, 0].set_ylabel('peak force / f_d')
+    axes[0, 0].set_ylabel('peak force / f_d (1)')
+    axes[0, 0].set_title('first-impact peak per case', fontsize=9)
     axes[0, 0].legend(fontsize=6, ncol=4)
     ref, rec = config['reference'], config['recommended']
     r_ref, r_rec = _nominal(results, ref), _nominal(results, rec)
@@ -623,16 +666,18 @@ def plot_summary(results, config, path):
              else math.nan for cid in ids]
     axes[1, 0].plot(x, ratio, 'o', label=f'{rec} / {ref}')
     axes[1, 0].plot(x, floor, 'k_', ms=12, label='physical floor / ' + ref)
-    axes[1, 0].axhline(T09_RATIO_LIMIT, color='k', lw=0.7, ls='--')
+    axes[1, 0].axhline(T09_RATIO_LIMIT, color='k', lw=0.7, ls='--',
+                       label=f'goal {T09_RATIO_LIMIT:g}')
     axes[1, 0].set_yscale('log')
-    axes[1, 0].set_ylabel('time to 0.9 f_d ratio')
+    axes[1, 0].set_ylabel('time to 0.9 f_d ratio (1)')
+    axes[1, 0].set_title(f'time to 0.9 f_d against {ref}', fontsize=9)
     axes[1, 0].legend(fontsize=7)
     for ax in axes[:, 0]:
+        _plain_log_ticks(ax)
         ax.set_xticks(x)
         ax.set_xticklabels([case_name(cid) for cid in ids], rotation=70, fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig
 
 
 def write_plots(out_dir, results, config):

@@ -9,6 +9,7 @@ value, so it fails the day it is met.
 
 import math
 
+from hydro_force_control.plotting import pyplot
 from hydro_force_control.study import compare, first_contact as fc
 from hydro_force_control.tools.experiments import main as experiments_main
 import pytest
@@ -160,6 +161,39 @@ def test_quick_study_writes_report_csv_plots_and_the_doc_block(tmp_path):
     assert 'old' not in text and '### Goals' in text and '(out/report.md)' in text
     peak = float(rows[1].split(',')[3])
     assert math.isfinite(peak) and peak > 0.0
+
+
+def test_plots_label_their_goal_lines_share_axes_and_print_plain_log_ticks(runs):
+    results, config = runs
+    assert any(c.prior is not None for c, _ in results.values())
+    plt = pyplot()
+    forces = fc.forces_figure(results, config, float(config['gaps'][0]))
+    estimates = fc.estimates_figure(results, config)
+    summary = fc.summary_figure(results, config)
+    try:
+        for fig in (forces, estimates, summary):
+            fig.canvas.draw()
+        # The dotted 1.2 f_d line is in the legend, and every panel has the same axes.
+        texts = [t.get_text() for t in forces.axes[0].get_legend().get_texts()]
+        assert '1.2 f_d (peak goal)' in texts
+        assert len(forces.axes) == 2
+        assert len({(ax.get_xlim(), ax.get_ylim()) for ax in forces.axes}) == 1
+        # The dashed goal lines of the summary are in its legends.
+        legends = [[t.get_text() for t in ax.get_legend().get_texts()] for ax in summary.axes]
+        assert 'goal 1.2' in legends[0] and 'goal 1.5' in legends[1]
+        # The grey band of the estimates is in their legends.
+        for ax in estimates.axes:
+            assert 'within 15%' in [t.get_text() for t in ax.get_legend().get_texts()]
+        # Log axes label their ticks with plain numbers, not mathtext powers (2 x 10^0).
+        for ax in estimates.axes + summary.axes:
+            labels = [t.get_text() for t in ax.get_yticklabels(minor=False)
+                      + ax.get_yticklabels(minor=True) if t.get_text()]
+            assert labels, ax.get_ylabel()
+            assert all('$' not in label for label in labels), labels
+            assert all(float(label) > 0.0 for label in labels), labels
+    finally:
+        for fig in (forces, estimates, summary):
+            plt.close(fig)
 
 
 def test_bad_command_lines_exit_2_with_one_line(tmp_path, capsys):
