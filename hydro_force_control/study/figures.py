@@ -1,0 +1,509 @@
+"""
+Every figure README.md and docs/*.md quote from a study, in one registry.
+
+In the text each figure sits between a marker pair that GitHub does not render::
+
+    E5(b) resonates (gain <!-- fig:ideal_e5b_gain_0p4 -->1.45<!-- /fig --> at 0.4 Hz)
+
+(a table or a sentence may span lines between the same pair). :data:`FIGURES` maps each NAME to
+the study it comes from (:data:`STUDIES`, each the function the study's command runs, with the
+command's defaults) and a function of that study's result that formats it. Nothing is cached:
+:func:`compute` runs every study a set of figures needs once (``python -m
+hydro_force_control.tools.docs`` runs all of them, a few minutes on two cores) and
+:func:`rewrite` puts the values into the text. Benchmark figures, parameter defaults, the
+paper's values and thresholds declared in code are not figures of this registry: they are
+inputs, not results.
+"""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import re
+import statistics
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: ``<!-- fig:NAME -->VALUE<!-- /fig -->``; NAME is lower case, digits and ``_``.
+OPEN = '<!-- fig:'
+CLOSE = '<!-- /fig -->'
+MARKER = re.compile(r'<!-- fig:([a-z0-9_]+) -->(.*?)<!-- /fig -->', re.S)
+_OPENER = re.compile(r'<!-- fig:([^ >]*) -->')
+
+
+def doc_files(root=ROOT):
+    """Return README.md and the markdown pages directly under docs/ (relative paths)."""
+    root = Path(root)
+    return ['README.md'] + sorted(f'docs/{p.name}' for p in (root / 'docs').glob('*.md'))
+
+
+# ---------------------------------------------------------------- studies
+def _experiments(jobs, preset=None):
+    from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
+                                                       load_experiment, run_experiment,
+                                                       with_plant_preset)
+    from hydro_force_control.study.scorecard import score
+    ran = {}
+    for exp_id in EXPERIMENT_IDS:
+        experiment = load_experiment(experiment_path(exp_id))
+        if preset is not None:
+            experiment = with_plant_preset(experiment, preset)
+        ran[exp_id] = run_experiment(experiment, jobs=jobs)
+    return Experiments(ran, score(ran))
+
+
+def _compare(jobs):
+    from hydro_force_control.study import compare
+    return compare.run_cases(compare.build_cases(compare.load_config()), jobs=jobs)
+
+
+def _first_contact(jobs):
+    from hydro_force_control.study import first_contact
+    config = first_contact.load_config()
+    results = first_contact.run_cases(first_contact.build_cases(config), config, jobs=jobs)
+    return results, config
+
+
+def _identify(jobs):
+    from hydro_force_control.study import identify
+    return identify.evaluate_random_plants(20, 0, jobs=jobs)
+
+
+def _tune(jobs):
+    from hydro_force_control import analysis
+    rig = analysis.PAPER_RIG
+    plant = {k: rig[k] for k in ('M', 'B', 'M_x', 'K_r', 'W_0')}
+    return {'plant': plant, 'recommend': {
+        td: analysis.recommend(td, 45.0, **plant) for td in (0.03, 0.1, 0.3, 0.6)}}
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study the figures come from: the command it stands for and ``run(jobs)``."""
+
+    command: str
+    run: Callable
+
+
+#: name -> the study; ``run(jobs)`` is what the command computes (no file is written).
+STUDIES = {
+    'experiments': Study('experiments all', lambda jobs: _experiments(jobs)),
+    'experiments_ideal': Study('experiments all --preset ideal',
+                               lambda jobs: _experiments(jobs, 'ideal')),
+    'compare': Study('experiments compare', _compare),
+    'first_contact': Study('experiments first-contact', _first_contact),
+    'identify': Study('python -m hydro_force_control.study.identify --plants 20 --seed 0',
+                      _identify),
+    'tune': Study('tune --deadtime 0.03 / 0.1 / 0.3 / 0.6', _tune),
+}
+
+
+class Experiments:
+    """The runs of E0-E5 by experiment id and label, and the scorecard's claim results."""
+
+    def __init__(self, ran, claims):
+        """Keep ``ran`` (id -> RunResult list) and ``claims`` (ClaimResult list)."""
+        from hydro_force_control.study.scorecard import Runs
+        self.ran = ran
+        self.runs = Runs(ran)
+        self.claims = {c.claim.id: c for c in claims}
+        self.claim_list = list(claims)
+
+    def metrics(self, exp_id, label):
+        """Return the metrics of run ``label`` of experiment ``exp_id``."""
+        for run in self.ran[exp_id]:
+            if run.label == label:
+                return run.metrics
+        raise KeyError(f'{exp_id} has no run {label!r}')
+
+
+# ---------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class Figure:
+    """A documented figure: the study it comes from and ``render(result) -> str``."""
+
+    study: str
+    render: Callable
+
+
+FIGURES = {}
+
+
+def figure(name, study):
+    """Register the decorated ``render(result)`` as figure ``name`` of ``study``."""
+    if study not in STUDIES:
+        raise ValueError(f'figure {name!r}: unknown study {study!r}')
+
+    def register(render):
+        if name in FIGURES:
+            raise ValueError(f'figure {name!r} is registered twice')
+        if not re.fullmatch(r'[a-z0-9_]+', name):
+            raise ValueError(f'figure name {name!r}: use a-z, 0-9 and _')
+        FIGURES[name] = Figure(study, render)
+        return render
+    return register
+
+
+# ---------------------------------------------------------------- formatting helpers
+def num(value, fmt='{:.0f}', nan='never'):
+    """Format ``value`` with ``fmt``; NaN (e.g. a plateau that never settles) as ``nan``."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return nan
+    return fmt.format(value)
+
+
+def span(values, fmt='{:.0f}', sep='-'):
+    """Return ``lo-hi`` of ``values`` formatted (one value if they format alike)."""
+    values = [v for v in values if not math.isnan(v)]
+    lo, hi = fmt.format(min(values)), fmt.format(max(values))
+    return lo if lo == hi else f'{lo}{sep}{hi}'
+
+
+def median(values):
+    """Return the median of ``values``."""
+    return statistics.median(values)
+
+
+# ---------------------------------------------------------------- text
+def marker_errors(text):
+    """Return the problems of the figure markers in ``text`` (empty when well formed)."""
+    errors = []
+    pos = 0
+    while True:
+        i = text.find('<!-- fig', pos)
+        j = text.find('<!-- /fig', pos)
+        if i < 0 and j < 0:
+            break
+        if j >= 0 and (i < 0 or j < i):
+            line = text.count('\n', 0, j) + 1
+            errors.append(f'line {line}: {CLOSE} without an opening marker')
+            pos = j + len(CLOSE)
+            continue
+        line = text.count('\n', 0, i) + 1
+        m = _OPENER.match(text, i)
+        if not m or not re.fullmatch(r'[a-z0-9_]+', m.group(1)):
+            errors.append(f'line {line}: malformed opening marker '
+                          f'{text[i:text.find("-->", i) + 3]!r}')
+            pos = i + 1
+            continue
+        end = text.find(CLOSE, m.end())
+        nxt = text.find('<!-- fig', m.end())
+        if end < 0:
+            errors.append(f'line {line}: fig:{m.group(1)} has no {CLOSE}')
+            pos = m.end()
+            continue
+        if 0 <= nxt < end:
+            errors.append(f'line {line}: fig:{m.group(1)} contains another marker')
+        if text[end - 1:end] == '\n' or text[m.end():m.end() + 1] == ' ':
+            errors.append(f'line {line}: fig:{m.group(1)} value starts or ends with a space '
+                          'or a newline')
+        pos = end + len(CLOSE)
+    return errors
+
+
+def markers(text):
+    """Return ``[(name, value), ...]`` of the figure markers in ``text``, in order."""
+    return [(m.group(1), m.group(2)) for m in MARKER.finditer(text)]
+
+
+def rewrite(text, values):
+    """Return ``text`` with every marker whose name is in ``values`` holding that value."""
+    def put(m):
+        name = m.group(1)
+        if name not in values:
+            return m.group(0)
+        return f'{OPEN}{name} -->{values[name]}{CLOSE}'
+    return MARKER.sub(put, text)
+
+
+def used_names(root=ROOT):
+    """Return ``{name: [file, ...]}`` of the markers in :func:`doc_files`."""
+    used = {}
+    for rel in doc_files(root):
+        for name, _ in markers((Path(root) / rel).read_text()):
+            used.setdefault(name, []).append(rel)
+    return used
+
+
+def compute(names=None, jobs=2, progress=None):
+    """
+    Run each study the figures ``names`` (default: all) need once; return ``{name: value}``.
+
+    ``progress(study_name)`` is called before each study runs.
+    """
+    names = list(FIGURES) if names is None else list(names)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f'unknown figure {unknown[0]!r}')
+    values = {}
+    for study in STUDIES:
+        wanted = [n for n in names if FIGURES[n].study == study]
+        if not wanted:
+            continue
+        if progress:
+            progress(study)
+        result = STUDIES[study].run(jobs)
+        values.update(render(wanted, result))
+    return values
+
+
+def render(names, result):
+    """Return ``{name: value}`` of the figures ``names`` from their study's ``result``."""
+    values = {}
+    for name in names:
+        value = str(FIGURES[name].render(result))
+        if value != value.strip() or not value:
+            raise ValueError(f'figure {name!r} renders {value!r}: empty, or space at an end')
+        values[name] = value
+    return values
+
+
+def differences(values, root=ROOT):
+    """Return ``[(file, name, text_value, computed_value), ...]`` where the text differs."""
+    out = []
+    for rel in doc_files(root):
+        for name, old in markers((Path(root) / rel).read_text()):
+            if name in values and values[name] != old:
+                out.append((rel, name, old, values[name]))
+    return out
+
+
+
+# ================================================================ the figures
+# ---------------------------------------------------------------- E0-E5 on paper_lab
+def _sc():
+    from hydro_force_control.study import scorecard
+    return scorecard
+
+
+def _plateau(r, exp_id, label, i, key):
+    return r.metrics(exp_id, label)['plateaus'][i][key]
+
+
+def _big_settling(r, exp_id, label):
+    return _sc()._settling_times(r.runs, exp_id, label)
+
+
+def _chirp_at(r, label, freq):
+    cycles = r.metrics('E5', label)['chirp']
+    return min(cycles, key=lambda c: abs(c['frequency'] - freq))
+
+
+E5A = '(a) controller 13, no deadtime'
+E5B = '(b) stabilizer, Td=0.6'
+
+
+@figure('scorecard_held', 'experiments')
+def _scorecard_held(r):
+    held = sum(c.holds for c in r.claim_list)
+    return f'{held} of {len(r.claim_list)}'
+
+
+@figure('scorecard_table', 'experiments')
+def _scorecard_table(r):
+    from hydro_force_control.text import markdown_table
+    rows = [(c.claim.id, c.claim.reading, c.reading.measured, 'yes' if c.holds else '**no**')
+            for c in r.claim_list]
+    return markdown_table(('claim', 'reading (tested)', 'measured on `paper_lab`', 'holds'), rows)
+
+
+@figure('headline_e0', 'experiments')
+def _headline_e0(r):
+    d = [1e3 * r.metrics('E0', lab)['onset_delays'][0] for lab in ('u=-1', 'u=+1')]
+    if f'{d[0]:.0f}' == f'{d[1]:.0f}':
+        return f'{d[0]:.0f} ms both directions'
+    return f'{d[0]:.0f} ms (u = -1), {d[1]:.0f} ms (u = +1)'
+
+
+@figure('headline_e1', 'experiments')
+def _headline_e1(r):
+    sc = _sc()
+    m = {env: r.metrics('E1', env) for env in ('rubber', 'steel')}
+    swing = [sc._position_swing(r.runs, env) for env in m]
+    return (f"settles in {num(m['rubber']['settling_time_max'], '{:.2f} s')} (rubber) / "
+            f"{num(m['steel']['settling_time_max'], '{:.2f} s')} (steel), steady RMS "
+            f"{span([x['steady_rms_max'] for x in m.values()], '{:.1f}')} N; swing "
+            f'{swing[0]:.1f} / {swing[1]:.1f} mm')
+
+
+def _e2(r, label):
+    return r.metrics('E2', label)
+
+
+@figure('headline_e2_0p3', 'experiments')
+def _headline_e2_0p3(r):
+    a, b, c = (_e2(r, f'Td=0.3 Bx={x}') for x in ('1e4', '5e4', '1e5'))
+    return (f"1e4: {a['contact_losses']} contact losses; 5e4 settles in "
+            f"{num(b['settling_time_max'], '{:.2f} s')}, {b['overshoot_max_pct']:.0f} % "
+            f"overshoot; 1e5 in {num(c['settling_time_max'], '{:.2f} s')}")
+
+
+@figure('headline_e2_0p6', 'experiments')
+def _headline_e2_0p6(r):
+    parts = []
+    for x in ('1e4', '5e4', '1e5'):
+        m = _e2(r, f'Td=0.6 Bx={x}')
+        parts.append(f"{x}: {m['contact_losses']} contact losses, settles "
+                     f"{num(m['settling_time_max'], 'in {:.2f} s')}, oscillation "
+                     f"{m['oscillation_max']:.0f} N")
+    return '; '.join(parts)
+
+
+@figure('headline_e3_0p3', 'experiments')
+def _headline_e3_0p3(r):
+    a, b = r.metrics('E3', 'Td=0.3 no stabilizer'), r.metrics('E3', 'Td=0.3')
+    return (f"{a['contact_losses']} / {b['contact_losses']} contact losses, steady RMS max "
+            f"{b['steady_rms_max']:.0f} N with the stabilizer")
+
+
+@figure('headline_e3_long', 'experiments')
+def _headline_e3_long(r):
+    m = {lab: r.metrics('E3', lab) for lab in ('Td=0.6', 'Td=1.2')}
+    flips = {lab: _sc()._mean(s.flips for s in r.runs.big_steps('E3', lab)) for lab in m}
+    return (f"{sum(x['contact_losses'] for x in m.values())} contact losses; steady RMS max "
+            f"{m['Td=0.6']['steady_rms_max']:.0f} N (0.6) and "
+            f"{m['Td=1.2']['steady_rms_max']:.0f} N (1.2); band crossings per 500 N step "
+            f"{flips['Td=0.6']:.1f} (0.6) and {flips['Td=1.2']:.1f} (1.2)")
+
+
+@figure('headline_e4', 'experiments')
+def _headline_e4(r):
+    sc = _sc()
+    errors = {e: sc._tracking_error(r.runs, 'E4', sc._e4_label(0.3, e))
+              for e in sc.E4_ESTIMATES[0.3]}
+    best = min(errors, key=errors.get)
+    bias = [sc._low_plateau_bias(r.runs, 0.3, e) for e in (0.3, 0.4, 0.5, 0.6)]
+    zero = r.metrics('E4', sc._e4_label(0.3, 0.0))
+    return (f"T^_d = 0: {zero['contact_losses']} contact losses, swing "
+            f"{sc._swing(r.runs, 'E4', sc._e4_label(0.3, 0.0)):.0f} N; best at {best:g} s; "
+            f'bias at 15-17 s {bias[0]:.0f} N (0.3) to {bias[-1]:.0f} N (0.6)')
+
+
+@figure('headline_e5', 'experiments')
+def _headline_e5(r):
+    a = r.metrics('E5', E5A)['chirp']
+    b = r.metrics('E5', E5B)
+    last = _chirp_at(r, E5B, 0.4)
+    return (f"(a) gain {span([c['gain'] for c in a], '{:.2f}')}, phase >= "
+            f"{min(c['phase_deg'] for c in a):.0f} deg; (b) gain "
+            f"{_chirp_at(r, E5B, 0.125)['gain']:.2f} -> {last['gain']:.2f}, phase "
+            f"{last['phase_deg']:.0f} deg at 0.4 Hz, {b['contact_losses']} contact losses")
+
+
+@figure('e3_first_overshoot_0p3', 'experiments')
+def _e3_first_overshoot_0p3(r):
+    return f"{r.metrics('E3', 'Td=0.3')['first_overshoot_pct']:.0f}"
+
+
+@figure('e3_first_overshoot_0p6', 'experiments')
+def _e3_first_overshoot_0p6(r):
+    return f"{r.metrics('E3', 'Td=0.6')['first_overshoot_pct']:.0f}"
+
+
+@figure('e3_first_overshoot_1p2', 'experiments')
+def _e3_first_overshoot_1p2(r):
+    return f"{r.metrics('E3', 'Td=1.2')['first_overshoot_pct']:.0f}"
+
+
+@figure('e3_0p6_bias_first', 'experiments')
+def _e3_0p6_bias_first(r):
+    return f"{_plateau(r, 'E3', 'Td=0.6', 0, 'steady_bias'):.0f}"
+
+
+@figure('e3_0p6_bias_third', 'experiments')
+def _e3_0p6_bias_third(r):
+    return f"{_plateau(r, 'E3', 'Td=0.6', 2, 'steady_bias'):.0f}"
+
+
+@figure('e3_0p6_rms_plateaus', 'experiments')
+def _e3_0p6_rms_plateaus(r):
+    return ', '.join(f"{p['steady_rms']:.0f}" for p in r.metrics('E3', 'Td=0.6')['plateaus'])
+
+
+@figure('e3_1p2_bias_first', 'experiments')
+def _e3_1p2_bias_first(r):
+    return f"{_plateau(r, 'E3', 'Td=1.2', 0, 'steady_bias'):.0f}"
+
+
+@figure('e3_1p2_bias_third', 'experiments')
+def _e3_1p2_bias_third(r):
+    return f"{_plateau(r, 'E3', 'Td=1.2', 2, 'steady_bias'):.0f}"
+
+
+@figure('e3f_swings', 'experiments')
+def _e3f_swings(r):
+    s = {lab: _sc()._swing(r.runs, 'E3', lab) for lab in ('Td=0.3', 'Td=0.6', 'Td=1.2')}
+    return f"{s['Td=1.2']:.0f} N against {s['Td=0.3']:.0f} N and {s['Td=0.6']:.0f} N"
+
+
+@figure('e3f_crossings_1p2', 'experiments')
+def _e3f_crossings_1p2(r):
+    return f"{_sc()._mean(s.flips for s in r.runs.big_steps('E3', 'Td=1.2')):.1f}"
+
+
+@figure('e1c_settling', 'experiments')
+def _e1c_settling(r):
+    return (f"{span(_big_settling(r, 'E1', 'rubber'), '{:.2f}')} s on rubber and "
+            f"{span(_big_settling(r, 'E1', 'steel'), '{:.2f}')} s on steel")
+
+
+@figure('e3h_settling', 'experiments')
+def _e3h_settling(r):
+    sc = _sc()
+    stab = sc._mean_nan(_big_settling(r, 'E3', 'Td=0.3'))
+    visc = sc._mean_nan(_big_settling(r, 'E2', 'Td=0.3 Bx=5e4'))
+    down = _plateau(r, 'E3', 'Td=0.3', 2, 'settling_time')
+    return (f'the 500 N steps settle in {num(stab, "{:.2f} s")} on average with the '
+            f'stabilizer at 0.3 s, in {num(visc, "{:.2f} s")} with B_x = 5e4 (the step down '
+            f'to 200 N takes the stabilizer {num(down, "{:.2f} s")})')
+
+
+@figure('e4b_errors', 'experiments')
+def _e4b_errors(r):
+    sc = _sc()
+    e = {x: sc._tracking_error(r.runs, 'E4', sc._e4_label(0.6, x)) for x in (0.3, 0.6, 0.9)}
+    return f'{e[0.3]:.0f} N at 0.3 s to {e[0.6]:.0f} N at 0.6 s and {e[0.9]:.0f} N at 0.9 s'
+
+
+@figure('e5b_gains', 'experiments')
+def _e5b_gains(r):
+    lo, mid = _chirp_at(r, E5B, 0.125), _chirp_at(r, E5B, 0.2)
+    return (f"gain {lo['gain']:.2f} at 0.125 Hz and {mid['gain']:.2f} at 0.2 Hz (phase "
+            f"{lo['phase_deg']:.0f} deg at 0.125 Hz)")
+
+
+@figure('e5b_gain_0p4', 'experiments')
+def _e5b_gain_0p4(r):
+    return f"{_chirp_at(r, E5B, 0.4)['gain']:.2f}"
+
+
+# ---------------------------------------------------------------- E0-E5 on ideal
+@figure('ideal_e1_rubber', 'experiments_ideal')
+def _ideal_e1_rubber(r):
+    m = r.metrics('E1', 'rubber')
+    return f"{m['oscillation_max']:.0f} N on rubber at {m['frequency']:.0f} Hz"
+
+
+@figure('ideal_e1_steel_losses', 'experiments_ideal')
+def _ideal_e1_steel_losses(r):
+    return f"{r.metrics('E1', 'steel')['contact_losses']}"
+
+
+@figure('ideal_e3_first_overshoot', 'experiments_ideal')
+def _ideal_e3_first_overshoot(r):
+    return f"{r.metrics('E3', 'Td=0.3')['first_overshoot_pct']:.0f}"
+
+
+@figure('ideal_e3_steel_losses', 'experiments_ideal')
+def _ideal_e3_steel_losses(r):
+    return f"{r.metrics('E3', 'Td=0.6 steel')['contact_losses']}"
+
+
+@figure('ideal_e5b_gain_0p4', 'experiments_ideal')
+def _ideal_e5b_gain_0p4(r):
+    return f"{_chirp_at(r, E5B, 0.4)['gain']:.2f}"
+
+
+@figure('ideal_scorecard_held', 'experiments_ideal')
+def _ideal_scorecard_held(r):
+    return f'{sum(c.holds for c in r.claim_list)} of {len(r.claim_list)}'
