@@ -159,6 +159,12 @@ def span(values, fmt='{:.0f}', sep='-'):
     return lo if lo == hi else f'{lo}{sep}{hi}'
 
 
+def sci(value, digits=2):
+    """Return ``value`` as ``1.9e6`` (``digits`` after the point, no ``+`` or leading zero)."""
+    mantissa, exponent = f'{value:.{digits}e}'.split('e')
+    return f'{mantissa}e{int(exponent)}'
+
+
 def median(values):
     """Return the median of ``values``."""
     return statistics.median(values)
@@ -507,3 +513,97 @@ def _ideal_e5b_gain_0p4(r):
 @figure('ideal_scorecard_held', 'experiments_ideal')
 def _ideal_scorecard_held(r):
     return f'{sum(c.holds for c in r.claim_list)} of {len(r.claim_list)}'
+
+
+# ---------------------------------------------------------------- identify (20 random plants)
+def _worst(results, key):
+    return max(abs(r[key]) for r in results)
+
+
+@figure('identify_block', 'identify')
+def _identify_block(results):
+    from hydro_force_control.study import identify
+    return identify.goal_block(results, plants=20, seed=0)
+
+
+@figure('identify_errors', 'identify')
+def _identify_errors(results):
+    return ', '.join(f'{100 * _worst(results, k):.1f} %'
+                     for k in ('deadtime_error', 'stiffness_error')) + \
+        f' and {100 * _worst(results, "flow_error_max"):.1f} %'
+
+
+@figure('identify_losses', 'identify')
+def _identify_losses(results):
+    n = sum(r['contact_losses'] for r in results)
+    return 'never loses contact' if n == 0 else f'loses contact {n} times'
+
+
+@figure('identify_within_goal', 'identify')
+def _identify_within_goal(results):
+    from hydro_force_control.study.identify import GOALS
+    return str(sum(abs(r['steady_ratio']) <= GOALS['steady_ratio'] for r in results))
+
+
+@figure('identify_worst_ratio', 'identify')
+def _identify_worst_ratio(results):
+    return f'{_worst(results, "steady_ratio"):.2f}'
+
+
+@figure('identify_same_error', 'identify')
+def _identify_same_error(results):
+    return str(sum(f'{r["steady_ratio"]:.2f}' == '1.00' for r in results))
+
+
+@figure('identify_worst_plant', 'identify')
+def _identify_worst_plant(results):
+    i = max(range(len(results)), key=lambda k: results[k]['steady_ratio'])
+    r = results[i]
+    return (f'Plant {i} misses the 1.2x goal** ({r["steady_ratio"]:.2f}: '
+            f'{r["steady_rms"]:.1f} N against {r["steady_rms_true"]:.1f} N): the hardest corner '
+            f'(flow gain {r["flow_gain"]:.2f}, `K_r` {sci(r["stiffness"], 1)} N/m, `T_d` '
+            f'{r["deadtime_true"]:.2f} s, {r["friction"]:.0f} N of friction, '
+            f'{100 * r["air_fraction"]:.1f} % air)')
+
+
+@figure('identify_run', 'identify')
+def _identify_run(results):
+    relief = sum(r['run_relief'] for r in results)
+    return (('no relief' if relief == 0 else f'a relief on {relief} plants')
+            + ' and no end stop was reached, the largest contact force was '
+            f'{max(r["run_max_contact_force"] for r in results):.0f} N, and the run took '
+            f'{span([r["run_duration"] for r in results])} s')
+
+
+@figure('identify_sheet', 'identify')
+def _identify_sheet(results):
+    over = [r['overshoot_sheet'] for r in results if r['overshoot_sheet'] >= 100.0]
+    lost = [(i, r['contact_losses_sheet']) for i, r in enumerate(results)
+            if r['contact_losses_sheet'] > 0]
+    kept = [r['steady_rms_sheet'] for r in results if r['contact_losses_sheet'] == 0]
+    losses = ' and '.join(str(n) for _, n in lost)
+    plants = ' and '.join(str(i) for i, _ in lost)
+    return (f'overshoots by {span(over)} % on {len(over)} of the {len(results)} plants, '
+            f'loses contact on {len(lost)} ({losses} contact losses on plants {plants}), and '
+            f'its steady RMS error is {span(kept)} N on the others')
+
+
+# ---------------------------------------------------------------- tune (the paper's rig)
+def _two_digits(x):
+    text = f'{x:.2g}'
+    return text if '.' in text or 'e' in text else f'{x:.1f}'
+
+
+@figure('tune_recommend_table', 'tune')
+def _tune_recommend_table(r):
+    from hydro_force_control.text import markdown_table
+    rows = [(f'{td:g} s', f'{sci(rec.B_x)} N s/m', f'{rec.crossover_frequency:.1f} rad/s',
+             f'{_two_digits(rec.bandwidth / (2 * math.pi))} Hz') for td, rec in r['recommend'].items()]
+    return markdown_table(('`T_d`', 'recommended `B_x` for 45 deg (rubber, `W_0` = 6.64e6)',
+                           'crossover `w_c`', 'closed-loop bandwidth'), rows)
+
+
+@figure('tune_recommend_short', 'tune')
+def _tune_recommend_short(r):
+    parts = [f'{sci(rec.B_x, 1)} ({td:g} s)' for td, rec in r['recommend'].items()]
+    return ', '.join(parts[:-1]) + f', {parts[-1].replace(" (", " N s/m (")}'

@@ -1157,6 +1157,17 @@ def goal_table(results):
     return table, summary
 
 
+#: The figure (``study.figures``) the generated block of docs/identify.md holds, so that this
+#: command and ``make docs`` write the same text.
+DOC_FIGURE = 'identify_block'
+
+
+def goal_block(results, plants, seed):
+    """Return the generated block's text: the command's options, the summary and the table."""
+    table, summary = goal_table(results)
+    return f'`--plants {plants} --seed {seed}`: {summary}\n\n{table}'
+
+
 def main(argv=None):
     """Print (or write into docs/identify.md with ``--doc``) the goals over random plants."""
     import argparse
@@ -1168,9 +1179,9 @@ def main(argv=None):
     p.add_argument('--jobs', type=int, default=1)
     p.add_argument('--doc', help='rewrite the generated block of this markdown file')
     args = p.parse_args(argv)
-    table, summary = goal_table(evaluate_random_plants(args.plants, args.seed, args.jobs))
-    text = (f'{DOC_BEGIN}\n`--plants {args.plants} --seed {args.seed}`: {summary}\n\n{table}\n'
-            f'{DOC_END}')
+    block = goal_block(evaluate_random_plants(args.plants, args.seed, args.jobs), args.plants,
+                       args.seed)
+    text = f'{DOC_BEGIN}\n<!-- fig:{DOC_FIGURE} -->{block}<!-- /fig -->\n{DOC_END}'
     if args.doc:
         path = Path(args.doc)
         old = path.read_text()
