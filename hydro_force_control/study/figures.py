@@ -607,3 +607,167 @@ def _tune_recommend_table(r):
 def _tune_recommend_short(r):
     parts = [f'{sci(rec.B_x, 1)} ({td:g} s)' for td, rec in r['recommend'].items()]
     return ', '.join(parts[:-1]) + f', {parts[-1].replace(" (", " N s/m (")}'
+
+
+# ---------------------------------------------------------------- compare (the comparison)
+PAPER = 'paper (36)'
+GUARD = 'paper (36) + guard + estimation'
+BASELINES = ('proxy large B_x', 'smith', 'admittance', 'pi')
+
+
+def _case(results, group, case, ratio=None):
+    """Return ``{controller: metrics}`` of one case of the comparison."""
+    return {c.controller: r.metrics for c, r in results.values()
+            if (c.group, c.case, c.ratio) == (group, case, ratio)}
+
+
+def _steps_cases(results):
+    from hydro_force_control.study import compare
+    return [cid for cid in compare._case_ids(results) if cid[0] != 'E5b']
+
+
+def _best_baseline(runs):
+    name = min(BASELINES, key=lambda c: (runs[c]['contact_losses'] > 0,
+                                         runs[c]['steady_rms_max']))
+    return name, runs[name]['steady_rms_max']
+
+
+_NAMES = {'proxy large B_x': 'large `B_x`', 'smith': 'Smith', 'admittance': 'admittance',
+          'pi': 'PI'}
+
+
+@figure('compare_verdict', 'compare')
+def _compare_verdict(results):
+    from hydro_force_control.study import compare
+    return '\n'.join(compare.verdict(results)[1])
+
+
+@figure('cmp_plain_best', 'compare')
+def _cmp_plain_best(results):
+    from hydro_force_control.study import compare
+    winners, _ = compare.verdict(results)
+    plain = sum(1 for _, ranked in winners
+                if [c for c, _ in ranked if c.controller in (PAPER,) + BASELINES][0].controller
+                == PAPER)
+    return f'{plain} of {len(winners)}'
+
+
+@figure('cmp_paper_losses', 'compare')
+def _cmp_paper_losses(results):
+    n = sum(r.metrics['contact_losses'] for c, r in results.values() if c.controller == PAPER)
+    return 'never loses contact' if n == 0 else f'loses contact {n} times'
+
+
+@figure('cmp_eq13_losses_0p3', 'compare')
+def _cmp_eq13_losses_0p3(results):
+    return str(_case(results, 'E3', 'rubber T_d=0.3')['paper (13)']['contact_losses'])
+
+
+@figure('cmp_rubber_0p3', 'compare')
+def _cmp_rubber_0p3(results):
+    runs = _case(results, 'E3', 'rubber T_d=0.3')
+    name, value = _best_baseline(runs)
+    return (f"{runs[PAPER]['steady_rms_max']:.0f} N on rubber against {value:.0f} N for the best "
+            f'baseline ({_NAMES[name]})')
+
+
+@figure('cmp_over_td', 'compare')
+def _cmp_over_td(results):
+    return f"{_case(results, 'deadtime_sweep', 'rubber', 1.5)[PAPER]['steady_rms_max']:.0f}"
+
+
+@figure('cmp_over_kr', 'compare')
+def _cmp_over_kr(results):
+    return f"{_case(results, 'stiffness_sweep', 'rubber', 2.0)[PAPER]['steady_rms_max']:.0f}"
+
+
+@figure('cmp_0p6', 'compare')
+def _cmp_0p6(results):
+    parts = []
+    for env in ('steel', 'rubber'):
+        runs = _case(results, 'E3', f'{env} T_d=0.6')
+        name, value = _best_baseline(runs)
+        paper = runs[PAPER]['steady_rms_max']
+        verb = 'against' if value < paper else 'loses to (36) with'
+        parts.append(f'{_NAMES[name]} on {env}: {value:.0f} N {verb} {paper:.0f} N')
+    return '; '.join(parts)
+
+
+@figure('cmp_halved', 'compare')
+def _cmp_halved(results):
+    parts = []
+    for env in ('rubber', 'steel'):
+        cases = [_case(results, g, env, 0.5) for g in ('deadtime_sweep', 'stiffness_sweep')]
+        base = [_best_baseline(runs)[1] for runs in cases]
+        paper = [runs[PAPER]['steady_rms_max'] for runs in cases]
+        parts.append(f"{span(base, '{:.1f}')} N against {span(paper, '{:.1f}')} N on {env}")
+    return ' and '.join(parts)
+
+
+@figure('cmp_overshoot', 'compare')
+def _cmp_overshoot(results):
+    paper = _case(results, 'E3', 'rubber T_d=0.3')[PAPER]['first_overshoot_pct']
+    others = [r.metrics['first_overshoot_pct'] for c, r in results.values()
+              if c.controller in ('smith', 'proxy large B_x') and c.group != 'E5b']
+    return f'{paper:.0f} % overshoot at 0.3 s against {span(others)} %'
+
+
+def _guard_near(results):
+    from hydro_force_control.study import compare
+    winners, _ = compare.verdict(results)
+    near, misses = compare.near_best(winners, GUARD)
+    best = sum(1 for _, ranked in winners if ranked[0][0].controller == GUARD)
+    return near, best, len(winners)
+
+
+@figure('cmp_guard_near', 'compare')
+def _cmp_guard_near(results):
+    near, best, total = _guard_near(results)
+    return f'{near} of {total} cases (best in {best})'
+
+
+def _sweep_values(results, controller, env):
+    return [_case(results, g, env, ratio)[controller]['steady_rms_max']
+            for g, env_, ratio in [(c[0], c[1], c[2]) for c in _steps_cases(results)]
+            if g != 'E3' and env_ == env]
+
+
+@figure('cmp_guard_sweeps', 'compare')
+def _cmp_guard_sweeps(results):
+    return (f"{span(_sweep_values(results, GUARD, 'rubber'), '{:.1f}')} N on rubber and "
+            f"{span(_sweep_values(results, GUARD, 'steel'), '{:.1f}')} N on steel")
+
+
+@figure('cmp_guard_0p6', 'compare')
+def _cmp_guard_0p6(results):
+    v = [_case(results, 'E3', f'{env} T_d=0.6')[GUARD]['steady_rms_max']
+         for env in ('rubber', 'steel')]
+    return f'{v[0]:.1f} / {v[1]:.1f} N'
+
+
+def _chirp_gain(metrics, freq):
+    return min(metrics['chirp'], key=lambda c: abs(c['frequency'] - freq))['gain']
+
+
+@figure('cmp_guard_chirp_0p25', 'compare')
+def _cmp_guard_chirp_0p25(results):
+    runs = _case(results, 'E5b', 'E5(b) chirp T_d=0.6')
+    return f'{_chirp_gain(runs[GUARD], 0.25):.2f}'
+
+
+@figure('cmp_guard_misses', 'compare')
+def _cmp_guard_misses(results):
+    from hydro_force_control.study import compare
+    winners, _ = compare.verdict(results)
+    missed = []
+    for cid, ranked in winners:
+        runs = dict((c.controller, r.metrics) for c, r in ranked)
+        near, _ = compare.near_best([(cid, ranked)], GUARD)
+        if not near:
+            missed.append((cid, runs[GUARD]['steady_rms_max'],
+                           ranked[0][1].metrics['steady_rms_max']))
+    if not missed:
+        return 'it misses no case'
+    names = ', '.join(compare._case_name(cid) for cid, _, _ in missed)
+    return (f"it misses {len(missed)} ({names}: {span([m[1] for m in missed], '{:.1f}')} N "
+            f"against {span([m[2] for m in missed], '{:.1f}')} N)")
