@@ -54,10 +54,17 @@ bringup: venv
 	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --run 'Td=0.3'; \
 	rc=$$?; $(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
-# Rewrite the generated sections of the README and docs/ (parameter and topic tables) from the
-# code's declarations.
-docs readme-params: venv
+# Rewrite the generated sections of the README and docs/: the parameter and topic tables from the
+# code's declarations, and every documented figure (<!-- fig:NAME -->...<!-- /fig -->, registry
+# hydro_force_control/study/figures.py) from the studies that produce it: E0-E5 on paper_lab and
+# ideal, the comparison, the first-contact study, the identification goals and tune. It runs
+# every study once, about 8 minutes on two cores. `make readme-params` (= docs --tables) rewrites
+# the tables only, in seconds.
+docs: venv
 	@$(PY) -m hydro_force_control.tools.docs
+
+readme-params: venv
+	@$(PY) -m hydro_force_control.tools.docs --tables
 
 constraints:
 	rm -rf /tmp/hfc_constraints_venv && $(PYTHON) -m venv /tmp/hfc_constraints_venv

@@ -274,7 +274,6 @@ def differences(values, root=ROOT):
     return out
 
 
-
 # ================================================================ the figures
 # ---------------------------------------------------------------- E0-E5 on paper_lab
 def _sc():
@@ -598,7 +597,8 @@ def _two_digits(x):
 def _tune_recommend_table(r):
     from hydro_force_control.text import markdown_table
     rows = [(f'{td:g} s', f'{sci(rec.B_x)} N s/m', f'{rec.crossover_frequency:.1f} rad/s',
-             f'{_two_digits(rec.bandwidth / (2 * math.pi))} Hz') for td, rec in r['recommend'].items()]
+             f'{_two_digits(rec.bandwidth / (2 * math.pi))} Hz')
+            for td, rec in r['recommend'].items()]
     return markdown_table(('`T_d`', 'recommended `B_x` for 45 deg (rubber, `W_0` = 6.64e6)',
                            'crossover `w_c`', 'closed-loop bandwidth'), rows)
 
@@ -761,7 +761,7 @@ def _cmp_guard_misses(results):
     winners, _ = compare.verdict(results)
     missed = []
     for cid, ranked in winners:
-        runs = dict((c.controller, r.metrics) for c, r in ranked)
+        runs = {c.controller: r.metrics for c, r in ranked}
         near, _ = compare.near_best([(cid, ranked)], GUARD)
         if not near:
             missed.append((cid, runs[GUARD]['steady_rms_max'],
@@ -771,3 +771,144 @@ def _cmp_guard_misses(results):
     names = ', '.join(compare._case_name(cid) for cid, _, _ in missed)
     return (f"it misses {len(missed)} ({names}: {span([m[1] for m in missed], '{:.1f}')} N "
             f"against {span([m[2] for m in missed], '{:.1f}')} N)")
+
+
+# ---------------------------------------------------------------- first-contact study
+def _fc(result, controller):
+    results, _ = result
+    return {c.case_id: r.metrics for c, r in results.values()
+            if c.controller == controller and c.prior is None}
+
+
+def _fc_prior(result, prior):
+    results, _ = result
+    return [(c, r.metrics) for c, r in results.values() if c.prior == prior]
+
+
+def _g2(values, sep='-'):
+    return span(values, '{:.2g}', sep)
+
+
+@figure('first_contact_block', 'first_contact')
+def _first_contact_block(result):
+    from hydro_force_control.study import first_contact
+    results, config = result
+    return first_contact.summary_block(results, config, 'first_contact').strip()
+
+
+@figure('fc_runs', 'first_contact')
+def _fc_runs(result):
+    return str(len(result[0]))
+
+
+@figure('fc_table', 'first_contact')
+def _fc_table(result):
+    from hydro_force_control.text import markdown_table
+    _, config = result
+    ref, rec = _fc(result, config['reference']), _fc(result, config['recommended'])
+    first = {cid: m['peak_ratio'] for cid, m in ref.items()}
+    at = [first[(td, 'rubber', 200.0, 0.0002)] for td in (0.3, 1.2)]
+    tds = sorted({cid[0] for cid in ref})
+
+    def rms(runs):
+        return ' / '.join(_g2([m['steady_rms'] for cid, m in runs.items() if cid[0] == td])
+                          for td in tds)
+    ratio = [rec[cid]['t_09'] / ref[cid]['t_09'] for cid in rec]
+    td_err = [100 * m['td_error'] for m in rec.values()]
+    rows = [
+        ('first-impact peak / `f_d`',
+         f"{span(first.values(), '{:.2f}')} ({at[0]:.2g} at 0.3 s, {at[1]:.2g} at 1.2 s on "
+         'rubber, 200 N, 0.2 mm)',
+         f"{span([m['peak_ratio'] for m in rec.values()], '{:.2f}')} in all {len(rec)} cases"),
+        ('contact losses', str(sum(m['contact_losses'] for m in ref.values())),
+         str(sum(m['contact_losses'] for m in rec.values()))),
+        ('approach in the retreat branch of (36c)',
+         f"{span([100 * m['retreat_share'] for m in ref.values()])} % of the samples",
+         f"{span([100 * m['retreat_share'] for m in rec.values()])} %"),
+        ('steady RMS error (last 5 s) at `T_d` ' + ' / '.join(f'{td:g}' for td in tds) + ' s',
+         f'{rms(ref)} N', f'{rms(rec)} N'),
+        ('time to 0.9 `f_d`', f"{_g2([m['t_09'] for m in ref.values()])} s",
+         f'{_g2(ratio)}x longer (median {median(ratio):.2g}x)'),
+        ('`K^_r` / `T^_d` at the end (true priors)', '',
+         f"within {100 * max(abs(m['k_error']) for m in rec.values()):.2g} % / "
+         f"{span(td_err, '{:+.0f}', ' to ').lstrip('+')} % of the total deadtime"),
+    ]
+    return markdown_table(('', 'eq. (36)', 'guard + estimation'), rows)
+
+
+@figure('fc_baselines', 'first_contact')
+def _fc_baselines(result):
+    _, config = result
+    rec = _fc(result, config['recommended'])
+    smith, large = _fc(result, 'smith'), _fc(result, 'proxy large B_x')
+    peak = max(m['peak_ratio'] for runs in (smith, large) for m in runs.values())
+    later = [median([runs[cid]['t_09'] / rec[cid]['t_09'] for cid in runs])
+             for runs in (smith, large)]
+    return (f'at most {peak:.2f} `f_d`) but reach 0.9 `f_d` {later[0]:.2g}x / {later[1]:.2g}x '
+            'later')
+
+
+_PRIORS = (('stiffness', 0.25), ('stiffness', 4.0), ('deadtime', 0.5), ('deadtime', 2.0))
+
+
+@figure('fc_prior_medians', 'first_contact')
+def _fc_prior_medians(result):
+    out = []
+    for prior in _PRIORS:
+        key = 'k_converged' if prior[0] == 'stiffness' else 'td_converged'
+        times = [m[key] if math.isfinite(m[key]) else math.inf
+                 for _, m in _fc_prior(result, prior)]
+        out.append(f'{median(times):.2g}')
+    return ' / '.join(out)
+
+
+@figure('fc_prior_losses', 'first_contact')
+def _fc_prior_losses(result):
+    n = sum(m['contact_losses'] for prior in _PRIORS for _, m in _fc_prior(result, prior))
+    return 'nothing loses contact' if n == 0 else f'{n} contact losses'
+
+
+@figure('fc_soft_peak', 'first_contact')
+def _fc_soft_peak(result):
+    return f"{max(m['peak_ratio'] for _, m in _fc_prior(result, ('stiffness', 0.25))):.2g}"
+
+
+@figure('fc_floor', 'first_contact')
+def _fc_floor(result):
+    from hydro_force_control.study import first_contact
+    _, config = result
+    ref, rec = _fc(result, config['reference']), _fc(result, config['recommended'])
+    blocked = sum(1 for cid in rec if rec[cid]['floor_t09'] / ref[cid]['t_09']
+                  > first_contact.T09_RATIO_LIMIT)
+    over = [rec[cid]['t_09'] / rec[cid]['floor_t09'] for cid in rec]
+    return (f'can be within 1.5x in {blocked} of the {len(rec)} cases (the floor '
+            f'`T_tot (1.75 + gap K_r / (1.2 f_d))`), and the guard is {_g2(over)}x above that '
+            'floor')
+
+
+@figure('fc_slow_priors', 'first_contact')
+def _fc_slow_priors(result):
+    from hydro_force_control.study import first_contact
+    k = [m['k_converged'] for _, m in _fc_prior(result, ('stiffness', 4.0))]
+    k = [t if math.isfinite(t) else math.inf for t in k]
+    td = [m['td_converged'] for _, m in _fc_prior(result, ('deadtime', 2.0))]
+    td = [t if math.isfinite(t) else math.inf for t in td]
+    k_slow = sum(t > first_contact.STIFFNESS_WITHIN for t in k)
+    td_slow = sum(t > first_contact.DEADTIME_WITHIN for t in td)
+    return (f'more than {first_contact.STIFFNESS_WITHIN:g} s after contact in {k_slow} of '
+            f'{len(k)} runs (up to {max(k):.2g} s), from `T^_d` x2 the deadtime more than '
+            f'{first_contact.DEADTIME_WITHIN:g} s in {td_slow} of {len(td)}')
+
+
+@figure('fc_steady_priors', 'first_contact')
+def _fc_steady_priors(result):
+    from hydro_force_control.study import first_contact
+    _, config = result
+    rec = _fc(result, config['recommended'])
+    runs = [(c, m) for prior in _PRIORS for c, m in _fc_prior(result, prior)]
+    ratios = [(m['steady_rms'] / rec[c.case_id]['steady_rms'], m['steady_rms'],
+               rec[c.case_id]['steady_rms']) for c, m in runs]
+    over = sum(1 for r, _, _ in ratios if not r <= first_contact.STEADY_RATIO_LIMIT)
+    r, mine, true = max(ratios, key=lambda x: x[0])
+    return (f'{over} of {len(ratios)} runs with wrong priors exceed 1.5x the steady error with '
+            f'the true ones (worst {r:.2g}x, {mine:.0f} N against {true:.0f} N)')

@@ -42,6 +42,8 @@ CONFIG_PATH = config_dir() / 'first_contact.yaml'
 DOC_BEGIN = ('<!-- BEGIN GENERATED: python -m hydro_force_control.tools.experiments '
              'first-contact -->')
 DOC_END = '<!-- END GENERATED -->'
+#: The figure (``study.figures``) the generated block holds.
+DOC_FIGURE = 'first_contact_block'
 
 #: The goals' thresholds (docs/first-contact.md).
 PEAK_LIMIT = 1.2             # first-impact peak / f_d
@@ -710,7 +712,9 @@ def update_doc(path, results, config, report_dir):
     head, rest = text.split(DOC_BEGIN, 1)
     _, tail = rest.split(DOC_END, 1)
     block = summary_block(results, config, report_dir)
-    path.write_text(f'{head}{DOC_BEGIN}\n{block}\n{DOC_END}{tail}')
+    # The same figure marker as ``make docs`` writes (``study.figures``), so both agree.
+    path.write_text(f'{head}{DOC_BEGIN}\n<!-- fig:{DOC_FIGURE} -->{block.strip()}<!-- /fig -->\n'
+                    f'{DOC_END}{tail}')
 
 
 # ---------------------------------------------------------------- command line
