@@ -58,8 +58,8 @@ bringup: venv
 # code's declarations, and every documented figure (<!-- fig:NAME -->...<!-- /fig -->, registry
 # hydro_force_control/study/figures.py) from the studies that produce it: E0-E5 on paper_lab and
 # ideal, the comparison, the first-contact study, the identification goals and tune. It runs
-# every study once, about 8 minutes on two cores. `make readme-params` (= docs --tables) rewrites
-# the tables only, in seconds.
+# every study once: about 6 min on two idle cores (12 min measured on a loaded machine).
+# `make readme-params` (= docs --tables) rewrites the tables only, in seconds.
 docs: venv
 	@$(PY) -m hydro_force_control.tools.docs
 
