@@ -125,6 +125,7 @@ def test_readme_scorecard_table_is_the_shipped_scorecard():
     def rows(text, columns):
         out = {}
         for line in text.splitlines():
+            line = re.sub(r'<!-- /?fig(:[a-z0-9_]+)? -->', '', line)   # study.figures markers
             if re.match(r'^\| E\d\([a-z]\) \|', line):
                 cells = [c.strip() for c in re.split(r'(?<!\\)\|', line.strip().strip('|'))]
                 if len(cells) == columns:
