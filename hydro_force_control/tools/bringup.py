@@ -55,6 +55,25 @@ class BringupError(Exception):
     """The graph could not be started or did not run as asked."""
 
 
+class Stopped(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM, SIGHUP) reached bringup; ``signal`` is its name."""
+
+    def __init__(self, name):
+        super().__init__(name)
+        self.signal = name
+
+
+# SIGINT (Ctrl-C), SIGTERM (kill, a supervisor) and SIGHUP (the terminal closed) stop a run
+# the same way. The nodes run in sessions of their own (start_new_session: a Ctrl-C reaches
+# bringup only, which stops them in order), so a signal that killed bringup outright would
+# leave them running.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _raise_stopped(signum, frame):
+    raise Stopped(signal.Signals(signum).name)
+
+
 def _target_spec(profile):
     if profile.kind == 'steps':
         return {'steps': {'levels': list(profile.levels), 'times': list(profile.times)}}
@@ -482,6 +501,7 @@ def run(arguments, scenario=None, duration=None, target=None, lockstep=False, lo
 
 def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             startup_timeout, progress, record, single_process):
+    run.interrupted = None
     import rclpy
     from hydro_force_control.ros.nodes.common import (add_to_executor, ConfigError,
                                                       executor_kind, freeze_startup_objects,
@@ -563,27 +583,32 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
         wall0 = time.monotonic()
         steps = int(round(duration / period)) if math.isfinite(duration) else None
         last_pub = -math.inf
-        while True:
-            executor.spin_once(timeout_sec=0.01)
-            now_wall = time.monotonic()
-            if lockstep:
-                if recorder.states.count >= steps and recorder.truths.count > steps:
-                    break
-                if now_wall - wall0 > max(60.0, duration * 2.0):
-                    raise BringupError('lockstep run stalled')
-            else:
-                elapsed = now_wall - wall0
-                if elapsed >= duration:
-                    break
-                value = (scenario.target(elapsed) if scenario is not None else target)
-                if value is not None and now_wall - last_pub >= 0.02:
-                    recorder.publish_target(value)
-                    last_pub = now_wall
-            if progress is not None:
-                progress(recorder)
-            dead = [n for n, p in procs.items() if p.poll() is not None]
-            if dead:
-                raise BringupError(f'node(s) exited: {", ".join(dead)}')
+        try:
+            while True:
+                executor.spin_once(timeout_sec=0.01)
+                now_wall = time.monotonic()
+                if lockstep:
+                    if recorder.states.count >= steps and recorder.truths.count > steps:
+                        break
+                    if now_wall - wall0 > max(60.0, duration * 2.0):
+                        raise BringupError('lockstep run stalled')
+                else:
+                    elapsed = now_wall - wall0
+                    if elapsed >= duration:
+                        break
+                    value = (scenario.target(elapsed) if scenario is not None else target)
+                    if value is not None and now_wall - last_pub >= 0.02:
+                        recorder.publish_target(value)
+                        last_pub = now_wall
+                if progress is not None:
+                    progress(recorder)
+                dead = [n for n, p in procs.items() if p.poll() is not None]
+                if dead:
+                    raise BringupError(f'node(s) exited: {", ".join(dead)}')
+        except Stopped as e:
+            # A stop signal (main's handler) ends the run where it is: the nodes stop below
+            # and the summary covers the steps that ran.
+            run.interrupted = e.signal
         for _ in range(20):     # the last messages in flight
             executor.spin_once(timeout_sec=0.01)
     finally:
@@ -622,7 +647,9 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
             metrics = {'error': f'metrics not computed: {e}'}
     run.wall_time = time.monotonic() - wall0
     run.malformed = recorder.malformed
-    run.bag_missing = _bag_missing(record, steps) if record is not None and lockstep else {}
+    # An interrupted run has no expected message count.
+    run.bag_missing = (_bag_missing(record, steps)
+                       if record is not None and lockstep and not run.interrupted else {})
     return trace, metrics, codes
 
 
@@ -746,6 +773,8 @@ def strict_json(value):
 def main(argv=None):
     """Run ``bringup``; return an exit code (0 when every node exited 0)."""
     args = _parser().parse_args(argv)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _raise_stopped)
     scenario = None
     try:
         if args.scenario:
@@ -770,14 +799,18 @@ def main(argv=None):
                   f'{c.estimated_deadtime:g} s, {scenario.algorithm} (stabilizer '
                   f'{"on" if c.stabilizer_enabled else "off"}), plant '
                   f'{args.preset or "of the scenario"}, {scenario.plant.environment}, '
-                  f'{scenario.duration:g} s', file=sys.stderr)
+                  f'{args.duration if args.duration is not None else scenario.duration:g} s',
+                  file=sys.stderr)
         if scenario is None and args.duration is None:
             args.duration = math.inf
         arguments = {k: getattr(args, k) for k in LAUNCH_ARGUMENTS if k != 'lockstep'}
         trace, metrics, codes = run(arguments, scenario, args.duration, args.target,
                                     args.lockstep, args.log_dir, record=args.record,
                                     single_process=args.single_process)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        # Before the run (start-up) or after it (the trace): no summary to print.
+        print(f'bringup: stopped by {getattr(e, "signal", "SIGINT")}; every node was stopped, '
+              'no summary', file=sys.stderr)
         return 0
     except (BringupError, ValueError, OSError, BagError) as e:
         print(f'bringup: error: {e}', file=sys.stderr)
@@ -786,6 +819,10 @@ def main(argv=None):
         trace.to_csv(args.trace_out)
     summary = {'samples': len(trace), 'wall_time_s': round(run.wall_time, 3),
                'exit_codes': codes}
+    if run.interrupted:
+        summary['interrupted'] = run.interrupted
+        print(f'bringup: stopped by {run.interrupted} after {run.wall_time:.1f} s of the run; '
+              'every node was stopped, the summary covers what ran', file=sys.stderr)
     if run.malformed:
         summary['malformed_messages_dropped'] = run.malformed
     if run.bag_missing:
