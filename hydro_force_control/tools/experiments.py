@@ -35,7 +35,8 @@ def main(argv=None):
         return calibrate.main(argv[1:])
     parser = argparse.ArgumentParser(
         prog='experiments', description='Run the paper experiments E0-E5 in simulation '
-        '(or "experiments compare -h", "experiments calibrate -h").')
+        '(or "experiments compare -h", "experiments calibrate -h", '
+        '"experiments first-contact -h").')
     parser.add_argument('ids', nargs='*', default=['all'],
                         help='experiment ids (E0 .. E5) or "all" (default)')
     parser.add_argument('--out', default='out/experiments', help='output directory')
