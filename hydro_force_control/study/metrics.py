@@ -18,6 +18,7 @@ it; a creep towards it never does).
 from dataclasses import asdict, dataclass, fields
 import math
 
+from hydro_force_control.algorithms import ALGORITHMS
 import numpy as np
 
 STEADY_WINDOW = 2.0          # s, the last part of each plateau
@@ -297,6 +298,11 @@ def onset_delays(trace, scenario, counts=2):
     return delays
 
 
+def _is_excitation(name):
+    entry = ALGORITHMS.get(name)
+    return entry is not None and entry.kind == 'excitation'
+
+
 def evaluate(trace, scenario):
     """
     Return the run's metrics as a flat dict (plus ``'plateaus'`` and ``'chirp'`` detail lists).
@@ -306,7 +312,8 @@ def evaluate(trace, scenario):
     ``frequency`` (Hz, of the worst-oscillating plateau), ``contact_losses``,
     ``relief_fraction``, ``stabilizer_active_fraction``, ``max_abs_velocity`` (m/s),
     ``max_force`` (N), ``first_overshoot_pct``, ``target_lag_max`` (s: the longest delay from
-    a profile edge to the trace's ``f_d`` at the level; 0 offline and in lockstep).
+    a profile edge to the trace's ``f_d`` at the level; 0 offline and in lockstep). An
+    excitation run (the identification) has ``excitation: True`` and the run-wide keys only.
     """
     trace = ordered(trace)
     out = {'name': scenario.name}
@@ -317,7 +324,13 @@ def evaluate(trace, scenario):
         out['max_abs_velocity'] = float(np.max(np.abs(trace.velocity)))
         return out
     active = trace.active
-    plateaus = plateau_metrics(trace, scenario)
+    # An excitation run (the identification, algorithms kind 'excitation') sets its own
+    # commands and force levels and does not track the target: tracking metrics against it
+    # would be numbers without a meaning (a first "overshoot" of 1e5 % over a 0 N target).
+    excitation = _is_excitation(scenario.algorithm)
+    if excitation:
+        out['excitation'] = True
+    plateaus = [] if excitation else plateau_metrics(trace, scenario)
     if plateaus:
         settle = [p.settling_time for p in plateaus]
         worst = max(plateaus, key=lambda p: p.oscillation)
@@ -337,7 +350,7 @@ def evaluate(trace, scenario):
                                     if active.any() else 0.0),
         max_abs_velocity=float(np.max(np.abs(trace.velocity[active]))) if active.any() else 0.0,
         max_force=float(np.max(trace.f[active])) if active.any() else 0.0)
-    chirp = chirp_cycles(trace, scenario)
+    chirp = [] if excitation else chirp_cycles(trace, scenario)
     if chirp:
         out['chirp_gain_min'] = min(c['gain'] for c in chirp)
         out['chirp_phase_min_deg'] = min(c['phase_deg'] for c in chirp)

@@ -281,3 +281,15 @@ def test_dominant_frequency_of_unevenly_spaced_samples():
     t = np.cumsum(np.r_[0.0, 0.004, rng.uniform(0.002, 0.018, 400)])
     x = 30.0 * np.sin(2.0 * math.pi * 3.0 * t)
     assert dominant_frequency(t, x) == pytest.approx(3.0, abs=0.1)
+
+
+def test_an_identification_run_reports_no_tracking_metrics_against_its_unused_target():
+    # The identify scenario's target is 0 N and unused: its presses to 700 N made a first
+    # "overshoot" of ~1e5 % over the 0 N target.
+    from hydro_force_control.resources import config_dir
+    scenario = Scenario.from_yaml(config_dir() / 'scenarios' / 'identify.yaml')
+    m = evaluate(simulate(scenario), scenario)
+    assert m['excitation'] is True
+    assert not ({'first_overshoot_pct', 'overshoot_max_pct', 'settling_time_max'} & set(m))
+    assert m['plateaus'] == [] and m['chirp'] == []
+    assert m['max_force'] > 100.0 and m['contact_losses'] >= 0       # run-wide keys stay
