@@ -40,10 +40,15 @@ test-fast: venv
 # kill -9 and flood figures; rewrites the table in docs/safety.md.
 faults: venv
 	@$(ROS_ENV) $(PY) test/fault_campaign.py; rc=$$?; \
-	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
+	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; \
+	$(PY) -m hydro_force_control.tools.docs; exit $$rc
 
+# Every benchmark (or `make bench BENCH="core plant"`): prints each figure beside its floor,
+# writes them to bench/results.json and regenerates the docs' benchmark tables from it.
 bench: venv
-	@$(ROS_ENV) $(PY) -m bench
+	@$(ROS_ENV) $(PY) -m bench $(BENCH); rc=$$?; \
+	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; \
+	$(PY) -m hydro_force_control.tools.docs; exit $$rc
 
 experiments: venv
 	@$(ROS_ENV) $(PY) -m hydro_force_control.tools.experiments all --out out/experiments

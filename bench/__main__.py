@@ -3,8 +3,10 @@ Run every benchmark module ``bench/bench_*.py`` (``make bench``); each prints it
 
 Benchmarks measure and print; they do not assert, so a noisy machine cannot make them flake.
 ``python -m bench core plant`` runs only the named modules. Each module's heading carries the
-load average when it starts (the machine may be shared), and the ROS and bag figures print it
-per line with their floors (:mod:`bench.report`).
+load average when it starts (the machine may be shared), and every figure line its floor,
+ratio, goal and load (:mod:`bench.report`). The figures of each module that ran replace its
+section of ``bench/results.json`` (:mod:`bench.results`; the others are kept), from which
+``make bench`` then regenerates the docs' benchmark tables (``hydro_force_control.tools.docs``).
 """
 
 import importlib
@@ -12,9 +14,11 @@ import os
 from pathlib import Path
 import sys
 
+from bench import report, results
+
 
 def main(argv=None):
-    """Run each selected benchmark module (its main function)."""
+    """Run each selected benchmark module (its main function); record its figures."""
     argv = sys.argv[1:] if argv is None else argv
     names = sorted(p.stem[len('bench_'):] for p in Path(__file__).parent.glob('bench_*.py'))
     selected = argv or names
@@ -24,10 +28,16 @@ def main(argv=None):
                   file=sys.stderr)
             return 2
     for name in selected:
-        load = ' / '.join(f'{x:.2f}' for x in os.getloadavg())
+        load_start = os.getloadavg()
+        load = ' / '.join(f'{x:.2f}' for x in load_start)
         print(f'\n=== bench_{name} === (load average 1/5/15 min: {load}; '
               f'{os.cpu_count()} cores)', flush=True)
+        report.take_figures()
         importlib.import_module(f'bench.bench_{name}').main()
+        figures = report.take_figures()
+        results.update(name, results.section_record(figures, load_start, os.getloadavg()))
+        print(f'(bench_{name}: {len(figures)} figures written to {results.PATH.name})',
+              flush=True)
     return 0
 
 

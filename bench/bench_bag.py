@@ -13,7 +13,12 @@ Run with ``python -m bench.bench_bag`` (``make bench`` sets the ROS environment)
   its resident memory (VmRSS) over time and at its peak (goal: < 150 MB), and how far it got;
 * offline replay speed: a simulated 22 s E3 run written as a bag (sensors, target, state),
   decoded (:class:`recording.Recording`) and replayed from the state topic (exact) and from the
-  sensor topics; printed: recorded seconds per wall second.
+  sensor topics; printed: recorded seconds per wall second;
+* record in simulated time: a lockstep ``bringup --single-process --record`` run of E3 beside
+  the same run unrecorded (the floor); printed: the real-time factors and the messages missing.
+
+The record and play figures have floors where a bare version exists (the play memory: a bare
+rclpy process); a count of lost messages has 0 as its floor.
 """
 
 from dataclasses import replace
@@ -25,6 +30,8 @@ import sys
 import tempfile
 import time
 
+from bench.report import figure, LoadWatch
+from bench.timing import bare_rclpy_rss, rss_mib
 from hydro_force_control.bag import recording, replay, storage
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros import interfaces
@@ -65,7 +72,6 @@ def _publishers(node):
 def record_throughput():
     """Print messages/s recorded without loss at multiples of the package's topic rates."""
     import rclpy
-    from bench.report import figure_line, LoadWatch
     from rclpy.context import Context
     from rclpy.node import Node
     context = Context()
@@ -108,8 +114,9 @@ def record_throughput():
             note = (f'offered {sent / wall:.0f} msg/s, recorded {got / wall:.0f} msg/s, '
                     f'lost {sent - got} of {sent}')
             goal = ('no loss at 20x', lambda v: v == 0) if speed == 20 else None
-            print(figure_line(f'bag record, {speed}x the topic rates', sent - got,
-                              ' messages lost', None, goal, load.mean(), note), flush=True)
+            figure(f'bag.record_{speed}x', f'`bag record`, the 8 topics at {speed}x their '
+                   'rates', sent - got, ' messages lost', goal=goal, load=load.mean(),
+                   note=note, floor_reason='a loss is counted: 0 is the floor')
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -173,19 +180,12 @@ def write_hour_bag(path, seconds=HOUR):
     return n
 
 
-def _rss_mib(pid):
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
 def play_memory(seconds=PLAY_SECONDS):
-    """Print the resident memory of ``bag play`` playing a one-hour bag for ``seconds``."""
-    from bench.report import figure_line, LoadWatch
+    """
+    Report the resident memory of ``bag play`` playing a one-hour bag for ``seconds``.
+
+    Floor: the peak RSS of a bare rclpy process (:func:`bench.timing.bare_rclpy_rss`).
+    """
     with tempfile.TemporaryDirectory(prefix='hfc_bench_play_') as tmp:
         path = Path(tmp) / 'hour'
         t0 = time.monotonic()
@@ -200,7 +200,7 @@ def play_memory(seconds=PLAY_SECONDS):
         start = time.monotonic()
         samples = []
         while proc.poll() is None and time.monotonic() - start < seconds:
-            rss = _rss_mib(proc.pid)
+            rss = rss_mib(proc.pid)
             if rss is not None:
                 samples.append((time.monotonic() - start, rss))
             time.sleep(0.5)
@@ -213,9 +213,11 @@ def play_memory(seconds=PLAY_SECONDS):
     marks = ', '.join(f'{next(r for t, r in samples if t >= m):.0f} MiB at {m:.0f} s'
                       for m in (2, 5, 10, 20) if samples and samples[-1][0] >= m)
     peak = max((r for _, r in samples), default=float('nan'))
-    print(figure_line(f'bag play, one-hour bag, {seconds:g} s as fast as it publishes',
-                      peak, ' MiB peak RSS', None, ('< 150 MB', lambda v: v * 1.048576 < 150.0),
-                      load.mean(), f'{marks}; {played or "no progress line"}'), flush=True)
+    floor = bare_rclpy_rss()
+    figure('bag.play_memory', f'`bag play`, a one-hour bag of the package\'s topics ({n} '
+           f'messages, {size:.0f} MiB), {seconds:g} s as fast as it publishes', peak,
+           ' MiB peak RSS', floor, ('< 150 MB', lambda v: v * 1.048576 < 150.0), load.mean(),
+           f'{marks}; {played or "no progress line"}', floor_label='bare rclpy process')
 
 
 def _write_sim_bag(path, trace):
@@ -272,18 +274,61 @@ def replay_speed():
         sensors = time.perf_counter() - t0
     n = sum(len(s) for s in rec.series.values())
     du = float(np.max(np.abs(exact.u - trace.u_cmd)))
-    print(f'decode {n} messages ({seconds:.0f} s recorded): {decode:.2f} s '
-          f'({n / decode:.0f} msg/s)')
-    print(f'replay from ~/state:  {seconds / state:7.0f} recorded s per wall s '
-          f'({seconds / (decode + state):.0f} with decoding); max |u - u_recorded| = {du:g}')
-    print(f'replay from sensors:  {seconds / sensors:7.0f} recorded s per wall s '
-          f'({seconds / (decode + sensors):.0f} with decoding)')
+    reason = 'offline, no bare version: the work is the decoding and the controller cycles'
+    figure('bag.decode', f'decode (rosbags CDR -> arrays), {n} messages', n / decode,
+           ' msg/s', floor_reason=reason, note=f'{seconds:.0f} s recorded in {decode:.2f} s')
+    figure('bag.replay_state', '`bag replay` from `~/state`', seconds / state,
+           ' recorded s per wall s', floor_reason=reason,
+           note=f'{seconds / (decode + state):.0f} with decoding; max |u - u_recorded| = {du:g}')
+    figure('bag.replay_sensors', '`bag replay` from the sensor topics', seconds / sensors,
+           ' recorded s per wall s', floor_reason=reason,
+           note=f'{seconds / (decode + sensors):.0f} with decoding')
+
+
+def _lockstep_run(seconds, record):
+    """Return (real-time factor, bag messages missing) of a single-process lockstep E3 run."""
+    from hydro_force_control.tools import bringup
+    scenario = replace(Scenario.from_yaml(str(ROOT / 'config' / 'scenarios' / 'E3.yaml')),
+                       deadtime=0.3, duration=seconds)
+    steps = int(round(seconds / scenario.controller.period))
+    marks = {}
+
+    def progress(recorder):
+        n = recorder.states.count
+        if n >= 1 and 'first' not in marks:
+            marks['first'] = (time.monotonic(), n)
+        if n >= steps - 10 and 'last' not in marks:
+            marks['last'] = (time.monotonic(), n)
+    bringup.run({}, scenario, lockstep=True, progress=progress, single_process=True,
+                record=record)
+    (t0, n0), (t1, n1) = marks['first'], marks['last']
+    factor = (n1 - n0) * scenario.controller.period / (t1 - t0)
+    missing = sum(bringup.run.bag_missing.values()) if record is not None else 0
+    return factor, missing
+
+
+def record_sim_time(seconds=10.0):
+    """
+    Report a lockstep ``bringup --single-process --record`` run against the same run unrecorded.
+
+    The floor is the same run recording nothing: the ratio is what recording costs a step.
+    """
+    load = LoadWatch()
+    with tempfile.TemporaryDirectory(prefix='hfc_bench_simrec_') as tmp:
+        factor, missing = _lockstep_run(seconds, Path(tmp) / 'run')
+        info = storage.bag_info(Path(tmp) / 'run')
+    floor, _ = _lockstep_run(seconds, None)
+    figure('bag.record_sim_time', 'record in simulated time, `bringup --lockstep '
+           f'--single-process --record`, E3 {seconds:g} s', factor, 'x real time', floor,
+           load=load.mean(), floor_label='the same run, not recorded',
+           note=f'{missing} messages missing, {info["message_count"]} recorded')
 
 
 def main():
     """Print the bag benchmarks."""
     replay_speed()
     record_throughput()
+    record_sim_time()
     play_memory()
 
 

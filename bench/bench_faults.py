@@ -20,6 +20,11 @@ processes over Fast DDS on this machine:
   the controller, the kill for the relay) to 1 s later, and from the closing plus the valve's
   own lag (``VALVE_LAG``); then the relay kill again with shorter ``command_timeout`` values.
 
+Floors: the relay's CPU per command in a flood beside a bare rclpy forwarder flooded the same
+way (``python -m bench.bench_ros ring relay``: same topics and QoS, no delay line); the delay
+errors, the time to u = 0 (the watchdog waits ``command_timeout`` by design) and the force
+changes (the plant's valve lag) have no bare version, and their figures say so.
+
 Benchmarks measure and print; they do not assert.
 """
 
@@ -30,6 +35,8 @@ import sys
 import tempfile
 import time
 
+from bench.report import figure, percentiles
+from bench.timing import cpu_seconds, stop
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 import numpy as np
 
@@ -38,6 +45,7 @@ FLOOD_SECONDS = 2.0
 FLOOD_RATES = (100, 500, 1000, 2000, 4000, 8000, 16000)
 DEADTIME = 0.3
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+PERIOD = 0.01       # the controller's period (its params file)
 
 
 def _start(name, **parameters):
@@ -48,22 +56,6 @@ def _start(name, **parameters):
     return subprocess.Popen([sys.executable, '-m', entry.module] + args, env=os.environ.copy(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-
-
-def _stop(proc, sig=signal.SIGINT):
-    if proc.poll() is None:
-        proc.send_signal(sig)
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def _cpu_seconds(pid):
-    with open(f'/proc/{pid}/stat') as f:
-        parts = f.read().rsplit(')', 1)[1].split()
-    return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def sink_main(path):
@@ -152,12 +144,20 @@ def _number(values, key):
         return float('nan')
 
 
-def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
+def _flood_once(bench, rate, seconds, deadtime, tmp, bare=False, **relay_parameters):
     from hydro_force_control.ros.nodes.common import qos
     from std_msgs.msg import Float64
     load = os.getloadavg()[0]
-    relay = _start('deadtime_relay', deadtime=deadtime, diagnostics_period=0.25,
-                   **relay_parameters)
+    if bare:
+        # The floor: a bare rclpy process forwarding each command at once (the lockstep
+        # ring's relay: same topics, QoS and executor, no delay line, no diagnostics).
+        deadtime = 0.0
+        relay = subprocess.Popen([sys.executable, '-m', 'bench.bench_ros', 'ring', 'relay', '0'],
+                                 env=os.environ.copy(), cwd=ROOT, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL, start_new_session=True)
+    else:
+        relay = _start('deadtime_relay', deadtime=deadtime, diagnostics_period=0.25,
+                       **relay_parameters)
     path = os.path.join(tmp, f'sink_{rate}.npy')
     sink = subprocess.Popen([sys.executable, '-m', 'bench.bench_faults', 'sink', path],
                             env=os.environ.copy(), cwd=ROOT, stdout=subprocess.DEVNULL,
@@ -169,12 +169,12 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
             return any(i.node_name == 'bench_sink' for i in
                        bench.node.get_subscriptions_info_by_topic('valve_command_delayed'))
         bench.spin_until(lambda: pub.get_subscription_count() > 0 and sink_matched()
-                         and 'deadtime_relay' in bench.status, 20.0)
+                         and (bare or 'deadtime_relay' in bench.status), 20.0)
         bench.spin(0.5)
         n = int(rate * seconds)
         sent_ns = np.zeros(n + 1, dtype=np.int64)
         msg = Float64()
-        cpu0 = _cpu_seconds(relay.pid)
+        cpu0 = cpu_seconds(relay.pid)
         t0 = time.perf_counter()
         k = 0
         next_spin = t0
@@ -195,9 +195,10 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
         # Drain: the relay releases the last commands a deadtime later; then wait for its
         # counters to stop moving (two reports in a row with the same counts, queue empty).
         bench.spin(deadtime)
-        cpu = _cpu_seconds(relay.pid) - cpu0      # the flood and its release, no idle tail
+        cpu = cpu_seconds(relay.pid) - cpu0      # the flood and its release, no idle tail
         during = bench.status.get('deadtime_relay', ('', '', {}))[:2]
-        last, end = None, time.monotonic() + 30.0
+        last, end = None, time.monotonic() + (0.0 if bare else 30.0)
+        values = {}
         while time.monotonic() < end:           # one report period (0.25 s) and more apart
             bench.spin(0.3)
             values = bench.status.get('deadtime_relay', ('', '', {}))[2]
@@ -208,8 +209,8 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
         bench.spin(3.0)                          # the sink reads what it still holds
     finally:
         bench.node.destroy_publisher(pub)
-        _stop(sink)
-        _stop(relay)
+        stop(sink)
+        stop(relay)
     got = np.load(path) if os.path.exists(path) else np.zeros((2, 0))
     index = np.rint(got[0] * 1e6).astype(np.int64)
     ok = (index >= 1) & (index <= n)
@@ -228,20 +229,26 @@ def _flood_once(bench, rate, seconds, deadtime, tmp, **relay_parameters):
         'true_p99_delay_error_ms': float(np.percentile(np.abs(errors), 99)) * 1e3
         if errors.size else float('nan'),
         'relay_cpu_s': cpu,
-        'cpu_per_command_us': cpu / max(1.0, _number(values, 'received')) * 1e6,
+        # Per command received (the bare forwarder has no counters: what the sink got).
+        'cpu_per_command_us': cpu / max(1.0, ok.sum() if bare else
+                                        _number(values, 'received')) * 1e6,
         'level': during[0], 'message': during[1]}
 
 
-def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIME,
+def bench_relay_flood(rates=FLOOD_RATES, seconds=FLOOD_SECONDS, deadtime=DEADTIME, bare=False,
                       **relay_parameters):
-    """Flood a fresh relay at each rate; return one dict of counts and delay errors per rate."""
+    """
+    Flood a fresh relay at each rate; return one dict of counts and delay errors per rate.
+
+    ``bare``: flood the bare forwarder instead (the floor of the relay's CPU per command).
+    """
     bench = _Bench()
     sub = bench.watch_diagnostics()
     rows = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for rate in rates:
-                rows.append(_flood_once(bench, rate, seconds, deadtime, tmp,
+                rows.append(_flood_once(bench, rate, seconds, deadtime, tmp, bare,
                                         **relay_parameters))
     finally:
         bench.node.destroy_subscription(sub)
@@ -344,7 +351,7 @@ def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
         bench.spin(deadtime + 2.0)
     finally:
         for p in procs.values():
-            _stop(p)
+            stop(p)
         bench.close()
     rows = [r for r in truth if r[0] > killed]
     last_open = max([t for t, u, _ in rows if u != 0.0], default=killed)
@@ -393,12 +400,67 @@ def print_watchdog(rows):
               f'{r["force_change_after_closed_n"]:5.1f} N after closing')
 
 
+FLOOD_FLOOR_REASON = ('no bare process holds a command for a deadtime: the error is against '
+                      'the deadtime itself')
+FORCE_FLOOR_REASON = "set by the plant's own valve lag, not by a process"
+
+
+def report_flood(rows, floors):
+    """Report the flood figures: the relay's CPU per command (floor: the bare forwarder)."""
+    for r, f in zip(rows, floors):
+        rate = r['rate']
+        counts = (f'sent {r["sent"]}, received {r["received"]:.0f}, released '
+                  f'{r["released"]:.0f}, sink {r["sink"]}, late {r["dropped_late"]:.0f}, '
+                  f'overflow {r["dropped_overflow"]:.0f}')
+        figure(f'faults.flood_{rate}_cpu', f'relay flood at {rate}/s: CPU per command',
+               r['cpu_per_command_us'], ' us', f['cpu_per_command_us'], load=r['load'],
+               floor_label='bare forwarder', note=counts)
+        figure(f'faults.flood_{rate}_delay_error', f'relay flood at {rate}/s: delay error of '
+               'what was released', r['true_p99_delay_error_ms'], ' ms p99', load=r['load'],
+               floor_reason=FLOOD_FLOOR_REASON,
+               note=f'max {r["true_max_delay_error_ms"]:.2f} ms (the relay\'s own: '
+               f'{r["relay_max_delay_error_ms"]:.2f} ms)')
+
+
+def report_watchdog(rows):
+    """Report the watchdog figures: per kill case, the time to u = 0 and the force change."""
+    cases = {}
+    for r in rows:
+        key = (r['victim'], r['after_step_s'], r.get('command_timeout', 0.1))
+        cases.setdefault(key, []).append(r)
+    for (victim, after_step, timeout), group in cases.items():
+        ms = round(after_step * 1e3)
+        fid = f'faults.u_zero_{victim}_{ms}ms' + ('' if timeout == 0.1 else
+                                                 f'_timeout_{round(timeout * 1e3)}ms')
+        limit = (timeout + PERIOD) * 1e3
+        figure(fid, f'kill -9 of the {victim} {ms} ms after a 200 -> 1500 N step, '
+               f'command_timeout {timeout * 1e3:.0f} ms: applied u = 0 after the kill',
+               percentiles([r['u_zero_after_kill_s'] * 1e3 for r in group]), ' ms',
+               goal=(f'<= command_timeout + one period ({limit:.0f} ms)',
+                     lambda v, limit=limit: v <= limit),
+               floor_reason='the watchdog waits command_timeout of silence by design',
+               note='the goal allows the scheduling of a loaded machine on top')
+        figure(fid.replace('u_zero', 'force_change'), f'kill -9 of the {victim} {ms} ms after '
+               f'the step, command_timeout {timeout * 1e3:.0f} ms: force change in the 1 s '
+               'after the commands in flight are spent',
+               percentiles([r['force_change_after_spent_n'] for r in group]), ' N',
+               floor_reason=FORCE_FLOOR_REASON,
+               note='after closing + the valve lag: max '
+               f'{max(r["force_change_after_closed_n"] for r in group):.1f} N (the < 50 N goal '
+               'is for a death while holding force; these kills are mid-push)')
+
+
 def main(argv=None):
     """Run the fault benchmarks and print their figures."""
     argv = sys.argv[1:] if argv is None else argv
     load0 = os.getloadavg()[0]
-    print_flood(bench_relay_flood())
-    print_watchdog(bench_watchdog())
+    rows = bench_relay_flood()
+    print_flood(rows)
+    floors = bench_relay_flood(bare=True)
+    report_flood(rows, floors)
+    watchdog = bench_watchdog()
+    print_watchdog(watchdog)
+    report_watchdog(watchdog)
     print(f'  ({os.cpu_count()} cores, load average {load0:.2f} -> {os.getloadavg()[0]:.2f};'
           ' it includes whatever else runs here)')
 

@@ -45,7 +45,8 @@ import subprocess
 import sys
 import time
 
-from bench.report import figure_line, LoadWatch, percentiles
+from bench.report import figure, LoadWatch, percentiles
+from bench.timing import cpu_seconds, stop
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
@@ -62,6 +63,8 @@ GOAL_LATENCY = ('p99 < 2 ms', lambda v: v < 2.0)
 GOAL_JITTER = ('p99 < 1 ms', lambda v: v < 1.0)
 GOAL_RELAY = ('p99 < 1 ms', lambda v: v < 1.0)
 GOAL_LOCKSTEP = ('>= 10x (goal 20x)', lambda v: v >= 10.0)
+# No bare process holds a command for a deadtime: the error is against the deadtime itself.
+RELAY_FLOOR_REASON = 'the error is measured against the deadtime itself (0 is the floor)'
 
 
 def _env(**extra):
@@ -141,25 +144,6 @@ def _start_echo(*flags, rt=False):
                             stderr=subprocess.DEVNULL, cwd=ROOT, preexec_fn=_preexec(rt))
 
 
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def _cpu_seconds(pid):
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            parts = f.read().rsplit(')', 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
-
-
 def _children_cpu_seconds():
     # utime + stime of this process and of its running children (not of exited ones).
     pids = []
@@ -170,7 +154,7 @@ def _children_cpu_seconds():
         except OSError:
             pass
     me = resource.getrusage(resource.RUSAGE_SELF)
-    return me.ru_utime + me.ru_stime + sum(_cpu_seconds(p) for p in pids)
+    return me.ru_utime + me.ru_stime + sum(cpu_seconds(p) for p in pids)
 
 
 class BackgroundLoad:
@@ -310,7 +294,7 @@ def _latency(executor, io, proc):
             io.lost += 1
             io.pending = None
     finally:
-        _stop(proc)
+        stop(proc)
     return dict(percentiles(np.array(io.commands) * 1e3), lost=io.lost)
 
 
@@ -318,38 +302,41 @@ def _jitter(executor, io, proc, times):
     try:
         _spin(executor, WARM_UP_SECONDS, PERIOD, io.feed)
         times.clear()
-        cpu0, wall0 = _cpu_seconds(proc.pid), time.perf_counter()
+        cpu0, wall0 = cpu_seconds(proc.pid), time.perf_counter()
         _spin(executor, RUN_SECONDS, PERIOD, io.feed)
-        cpu = (_cpu_seconds(proc.pid) - cpu0) / (time.perf_counter() - wall0)
+        cpu = (cpu_seconds(proc.pid) - cpu0) / (time.perf_counter() - wall0)
     finally:
-        _stop(proc)
+        stop(proc)
     t = np.array(times)
     return percentiles(np.abs(np.diff(t) - PERIOD) * 1e3), cpu
 
 
-def bench_controller(executor, io, label='', rt=False):
+def bench_controller(executor, io, label='', rt=False, suffix=''):
     """
-    Print latency, jitter and CPU figures of the controller node beside the bare echo.
+    Report latency, jitter and CPU figures of the controller node beside the bare echo.
 
-    ``rt``: the node and the echo run with SCHED_FIFO priority ``RT_PRIORITY``.
+    ``rt``: the node and the echo run with SCHED_FIFO priority ``RT_PRIORITY``; ``suffix``
+    ends the figure ids (``ros.latency{suffix}``).
     """
     out = {}
     load = LoadWatch()
     out['latency_ms'] = _latency(executor, io, _start('controller', rt=rt,
                                                       extra={'lockstep': 'true'}))
     out['latency_floor_echo_ms'] = _latency(executor, io, _start_echo('--events', rt=rt))
-    print(figure_line(f'sensor-to-command latency{label}', out['latency_ms'], ' ms',
-                      out['latency_floor_echo_ms'], GOAL_LATENCY, load.mean()), flush=True)
+    figure(f'ros.latency{suffix}', f'sensor-to-command latency{label}', out['latency_ms'],
+           ' ms', out['latency_floor_echo_ms'], GOAL_LATENCY, load.mean(),
+           floor_label='bare echo')
     load = LoadWatch()
     out['jitter_ms'], out['controller_cpu_share'] = _jitter(
         executor, io, _start('controller', rt=rt), io.states)
     out['jitter_floor_echo_ms'], out['echo_cpu_share'] = _jitter(
         executor, io, _start_echo('--timer', rt=rt), io.ticks)
     load = load.mean()
-    print(figure_line(f'loop period error at 100 Hz{label}', out['jitter_ms'], ' ms',
-                      out['jitter_floor_echo_ms'], GOAL_JITTER, load), flush=True)
-    print(figure_line(f'controller CPU share{label}', 100 * out['controller_cpu_share'], ' %',
-                      100 * out['echo_cpu_share'], None, load, 'of one core'), flush=True)
+    figure(f'ros.jitter{suffix}', f'loop period error at 100 Hz{label}', out['jitter_ms'],
+           ' ms', out['jitter_floor_echo_ms'], GOAL_JITTER, load, floor_label='bare timer')
+    figure(f'ros.controller_cpu{suffix}', f'controller CPU share{label}',
+           100 * out['controller_cpu_share'], ' % of one core', 100 * out['echo_cpu_share'],
+           None, load, floor_label='bare timer')
     return out
 
 
@@ -373,14 +360,14 @@ def bench_relay(executor, io, deadtime=0.3):
         _spin(executor, RUN_SECONDS, PERIOD, send)
         _spin(executor, deadtime + 0.3)
     finally:
-        _stop(proc)
+        stop(proc)
     internal = percentiles(np.abs(np.array(io.delays) - deadtime) * 1e3)
     e2e = percentiles([abs(t - sent[v] - deadtime) * 1e3 for t, v in io.delayed if v in sent])
     load = load.mean()
-    print(figure_line('relay delay error, inside the relay', internal, ' ms', None, GOAL_RELAY,
-                      load), flush=True)
-    print(figure_line('relay delay error, end to end (2 DDS hops)', e2e, ' ms', None, None,
-                      load), flush=True)
+    figure('ros.relay_error', 'relay delay error, inside the relay', internal, ' ms',
+           goal=GOAL_RELAY, load=load, floor_reason=RELAY_FLOOR_REASON)
+    figure('ros.relay_error_end_to_end', 'relay delay error, end to end (2 DDS hops and the '
+           "bench's executor)", e2e, ' ms', load=load, floor_reason=RELAY_FLOOR_REASON)
     return {'relay_error_ms': internal, 'relay_end_to_end_error_ms': e2e}
 
 
@@ -677,7 +664,7 @@ def _ring_factor(events, clock, single_process, steps):
             executor.spin_once(timeout_sec=0.05)
     finally:
         for p in procs:
-            _stop(p)
+            stop(p)
         executor.remove_node(node)
         node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
@@ -689,35 +676,39 @@ def _ring_factor(events, clock, single_process, steps):
 
 
 LOCKSTEP_CANDIDATES = (
-    # label, bringup (executor, single process, publication mode),
+    # figure id, label, bringup (executor, single process, publication mode),
     # floor ring (events, /clock, single process, publication mode)
-    ('3 node processes, SingleThreadedExecutor', ('single_threaded', False, None),
-     (False, False, False, 'SYNCHRONOUS')),
-    ('3 node processes, EventsExecutor, asynchronous publication (rmw default)',
+    ('single_threaded', '3 node processes, SingleThreadedExecutor',
+     ('single_threaded', False, None), (False, False, False, 'SYNCHRONOUS')),
+    ('events_async', '3 node processes, EventsExecutor, asynchronous publication (rmw default)',
      (None, False, 'ASYNCHRONOUS'), (True, False, False, 'ASYNCHRONOUS')),
-    ('3 node processes, EventsExecutor (default)', (None, False, None),
-     (True, False, False, 'SYNCHRONOUS')),
-    ('--single-process, EventsExecutor', (None, True, None), (True, False, True, 'SYNCHRONOUS')),
+    ('events', '3 node processes, EventsExecutor, synchronous publication (the default)',
+     (None, False, None), (True, False, False, 'SYNCHRONOUS')),
+    ('single_process', '`bringup --single-process`, EventsExecutor, synchronous',
+     (None, True, None), (True, False, True, 'SYNCHRONOUS')),
 )
 
 
 def bench_lockstep():
-    """Print the lockstep real-time factor of each runtime candidate beside its bare ring."""
+    """Report the lockstep real-time factor of each runtime candidate beside its bare ring."""
     out = {}
     load = LoadWatch()
     before = ring_factor(events=False, clock=True, single_process=False,
                          publication='ASYNCHRONOUS')
-    print(figure_line('lockstep ring as before (3 processes, SingleThreadedExecutor, /clock in '
-                      'controller and relay, asynchronous publication)', before[0], 'x', None,
-                      None, load.mean(), f'{before[1]:.2f} ms CPU per step'), flush=True)
+    figure('ros.lockstep_ring_before', 'lockstep bare ring as the runtime was before (3 '
+           'processes, SingleThreadedExecutor, /clock in controller and relay, asynchronous '
+           'publication)', before[0], 'x', load=load.mean(),
+           floor_reason='it is a bare ring: the floor of the old runtime',
+           note=f'CPU per step {before[1]:.2f} ms')
     out['ring_before'] = before
-    for label, (kind, single, mode), (events, clock, ring_single, ring_mode) \
+    for fid, label, (kind, single, mode), (events, clock, ring_single, ring_mode) \
             in LOCKSTEP_CANDIDATES:
         load = LoadWatch()
         factor, cpu = lockstep_factor(kind, single, publication=mode)
         floor, floor_cpu = ring_factor(events, clock, ring_single, publication=ring_mode)
-        print(figure_line(f'lockstep, {label}', factor, 'x', floor, GOAL_LOCKSTEP, load.mean(),
-                          f'CPU per step {cpu:.2f} ms (floor {floor_cpu:.2f} ms)'), flush=True)
+        figure(f'ros.lockstep_{fid}', f'lockstep, {label}', factor, 'x', floor, GOAL_LOCKSTEP,
+               load.mean(), f'CPU per step {cpu:.2f} ms (floor {floor_cpu:.2f} ms)',
+               floor_label='bare ring, same runtime')
         out[label] = {'factor': factor, 'cpu_ms': cpu, 'floor': floor, 'floor_cpu_ms': floor_cpu}
     return out
 
@@ -740,12 +731,13 @@ def main():
         results['quiet'] = bench_controller(executor, io)
         seconds = 4 * (RUN_SECONDS + WARM_UP_SECONDS) + 20.0
         with BackgroundLoad(LOAD_CORES, seconds=seconds):
-            results['loaded'] = bench_controller(executor, io, f' (+{LOAD_CORES:g} cores load)')
+            results['loaded'] = bench_controller(executor, io, f' (+{LOAD_CORES:g} cores load)',
+                                                 suffix='_loaded')
         if real_time_priority_allowed():
             with BackgroundLoad(LOAD_CORES, seconds=seconds), OwnPriority():
                 results['loaded_rt'] = bench_controller(
                     executor, io, f' (+{LOAD_CORES:g} cores load, SCHED_FIFO {RT_PRIORITY})',
-                    rt=True)
+                    rt=True, suffix='_loaded_rt')
         else:
             print('  (no SCHED_FIFO figures: this process may not raise a priority)')
         results.update(bench_relay(executor, io))

@@ -23,10 +23,25 @@ def _topics():
     return render_topic_table()
 
 
+def _benchmarks(name):
+    # The tables of bench/results.json (the last `make bench` run); bench/ is the source
+    # checkout's, beside this package, and imports no ROS.
+    def render():
+        if str(ROOT) not in sys.path:
+            sys.path.insert(0, str(ROOT))
+        from bench.results import render as render_table
+        return render_table(name)
+    return render
+
+
 #: (file relative to the repository, marker name, renderer)
 SECTIONS = (
     ('README.md', 'params', _parameters),
     ('docs/ros.md', 'topics', _topics),
+    ('README.md', 'bench', _benchmarks('bench')),
+    ('docs/ros.md', 'bench-ros', _benchmarks('bench-ros')),
+    ('docs/ros.md', 'bench-lockstep', _benchmarks('bench-lockstep')),
+    ('docs/bags.md', 'bench-bag', _benchmarks('bench-bag')),
 )
 
 
