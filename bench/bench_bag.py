@@ -214,7 +214,7 @@ def play_memory(seconds=PLAY_SECONDS):
                       for m in (2, 5, 10, 20) if samples and samples[-1][0] >= m)
     peak = max((r for _, r in samples), default=float('nan'))
     floor = bare_rclpy_rss()
-    figure('bag.play_memory', f'`bag play`, a one-hour bag of the package\'s topics ({n} '
+    figure('bag.play_memory', f"`bag play`, a one-hour bag of the package's topics ({n} "
            f'messages, {size:.0f} MiB), {seconds:g} s as fast as it publishes', peak,
            ' MiB peak RSS', floor, ('< 150 MB', lambda v: v * 1.048576 < 150.0), load.mean(),
            f'{marks}; {played or "no progress line"}', floor_label='bare rclpy process')

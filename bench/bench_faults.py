@@ -430,8 +430,8 @@ def report_watchdog(rows):
         cases.setdefault(key, []).append(r)
     for (victim, after_step, timeout), group in cases.items():
         ms = round(after_step * 1e3)
-        fid = f'faults.u_zero_{victim}_{ms}ms' + ('' if timeout == 0.1 else
-                                                 f'_timeout_{round(timeout * 1e3)}ms')
+        tail = '' if timeout == 0.1 else f'_timeout_{round(timeout * 1e3)}ms'
+        fid = f'faults.u_zero_{victim}_{ms}ms{tail}'
         limit = (timeout + PERIOD) * 1e3
         figure(fid, f'kill -9 of the {victim} {ms} ms after a 200 -> 1500 N step, '
                f'command_timeout {timeout * 1e3:.0f} ms: applied u = 0 after the kill',

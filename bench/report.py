@@ -130,7 +130,7 @@ def figure_line(name, value, unit='', floor=None, goal=None, load=None, note='',
 def figure(fid, name, value, unit='', floor=None, goal=None, load=None, note='', key='p99',
            floor_reason=None, floor_label=''):
     """
-    Print one figure (:func:`figure_line`) and keep its record for ``bench/results.json``.
+    Print a figure's line (:func:`figure_line`) and keep its record for the results file.
 
     ``fid``: the figure's id in the results file (``section.name``, stable across runs: the
     docs' tables name figures by it). A figure has a floor or a ``floor_reason``; ``load``

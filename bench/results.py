@@ -179,10 +179,12 @@ def render(name, path=PATH):
         runs.append(f'`{section}` {sec["date"][:16].replace("T", " ")} (load '
                     f'{sec["load_start"][0]:.2f} at its start)')
     cores = '/'.join(str(c) for c in sorted({results['sections'][s]['cores'] for s in used}))
-    head = (f'Generated from `bench/results.json`: `python -m bench` sections run on {cores} '
-            f'cores, {", ".join(runs)}. Ratio = figure / floor (on the p99 of a distribution, '
-            'on the median where the goal is); Load = the 1-minute load average over the '
-            'measurement.') if used else 'No figures in `bench/results.json` yet: run `make bench`.'
+    head = 'No figures in `bench/results.json` yet: run `make bench`.'
+    if used:
+        head = (f'Generated from `bench/results.json`: `python -m bench` sections run on '
+                f'{cores} cores, {", ".join(runs)}. Ratio = figure / floor (on the p99 of a '
+                'distribution, on the median of the per-call figures); Load = the 1-minute '
+                'load average over the measurement.')
 
     table = markdown_table(['Figure', 'Measured', 'Floor', 'Ratio', 'Goal', 'Load'], rows)
     return head + '\n\n' + table

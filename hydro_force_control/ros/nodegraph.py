@@ -7,6 +7,7 @@ launch on a Jazzy machine and a bringup on this one start the same nodes with th
 parameters.
 """
 
+import os
 from typing import NamedTuple
 
 from hydro_force_control.resources import config_dir, PACKAGE  # noqa: F401 (launch uses it)
@@ -98,6 +99,26 @@ def parameter_overrides(entry, arguments):
     if entry.sim_time:
         out['use_sim_time'] = sim
     return out
+
+
+# rmw_fastrtps' publication mode, read by rmw when a process initialises.
+PUBLICATION_MODE = 'RMW_FASTRTPS_PUBLICATION_MODE'
+
+
+def node_environment(arguments, environ=None):
+    """
+    Return the environment variables the nodes get beyond the launching process's own.
+
+    Lockstep: ``RMW_FASTRTPS_PUBLICATION_MODE=SYNCHRONOUS`` (Fast DDS sends in the publishing
+    thread: a lockstep step is a chain of publishes, and the hand-over to the asynchronous
+    writer thread costs a thread switch each, as ``bringup`` measured and sets too); a value
+    set in ``environ`` (default ``os.environ``) is kept. Real time: nothing (synchronous
+    publication there made a subscriber under load lose state messages).
+    """
+    environ = os.environ if environ is None else environ
+    if not parse_bool(arguments.get('lockstep', 'false') or 'false'):
+        return {}
+    return {PUBLICATION_MODE: environ.get(PUBLICATION_MODE, 'SYNCHRONOUS')}
 
 
 def params_file(entry, arguments):

@@ -4,7 +4,9 @@ The dependency rule of the package's layout, held by imports and by the import g
 Parts, bottom up: the core (modules at the top of the package), ``sim``, ``study``, ``bag``,
 ``ros`` and ``tools``. Each part may import only the parts listed in :data:`ALLOWED`; there is no
 import cycle between modules; the offline parts import with ROS, rosbags and matplotlib absent;
-no module looks up the ament index at import time.
+no module looks up the ament index at import time. ``bench/`` (outside the package) stands
+above it like ``tools``: it may import any part, and in the package only ``tools.docs`` reaches
+it (lazily, for the benchmark tables, which render without ROS).
 """
 
 import ast
@@ -173,3 +175,33 @@ def test_every_module_imports_without_an_ament_index_lookup():
             '    importlib.import_module(name)\n')
     result = _run_blocked(code, ('ament_index_python',))
     assert result.returncode == 0, result.stderr
+
+
+def _bench_imports(path):
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        found.update(n for n in names if n == 'bench' or n.startswith('bench.'))
+    return found
+
+
+def test_only_the_docs_tool_imports_the_bench():
+    users = {m: _bench_imports(p) for m, p in modules().items()}
+    users = {m: found for m, found in users.items() if found}
+    assert users == {'hydro_force_control.tools.docs': {'bench.results'}}
+
+
+def test_the_benchmark_tables_render_without_ros_rosbags_or_matplotlib():
+    code = ('from hydro_force_control.tools import docs\n'
+            'for rel, name, render in docs.SECTIONS:\n'
+            '    if name.startswith("bench"):\n'
+            '        assert render().count("|") > 10, name\n'
+            'print("rendered")\n')
+    result = _run_blocked(code, BLOCKED_FOR_OFFLINE)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == 'rendered'

@@ -97,3 +97,31 @@ def test_launch_file_defaults_leave_the_params_files_in_charge(launch_module):
     assert 'deadtime' not in nodes['deadtime_relay'].kwargs['parameters'][1]
     assert nodes['controller'].kwargs['parameters'][1] == {'lockstep': False,
                                                            'use_sim_time': False}
+
+
+def test_lockstep_launch_sets_synchronous_publication_for_every_node(launch_module,
+                                                                     monkeypatch):
+    # bringup runs lockstep with RMW_FASTRTPS_PUBLICATION_MODE=SYNCHRONOUS; the launch file
+    # must give the nodes the same runtime.
+    monkeypatch.delenv('RMW_FASTRTPS_PUBLICATION_MODE', raising=False)
+    arguments = {name: default for name, (default, _) in LAUNCH_ARGUMENTS.items()}
+    arguments.update(lockstep='true')
+    nodes = nodes_for(launch_module, arguments)
+    assert set(nodes) == {e.name for e in NODES}
+    for node in nodes.values():
+        assert node.kwargs['additional_env'] == {'RMW_FASTRTPS_PUBLICATION_MODE': 'SYNCHRONOUS'}
+
+
+def test_lockstep_launch_keeps_a_publication_mode_the_user_set(launch_module, monkeypatch):
+    monkeypatch.setenv('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+    arguments = {name: default for name, (default, _) in LAUNCH_ARGUMENTS.items()}
+    arguments.update(lockstep='true')
+    for node in nodes_for(launch_module, arguments).values():
+        assert node.kwargs['additional_env'] == {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}
+
+
+def test_real_time_launch_leaves_the_publication_mode_alone(launch_module, monkeypatch):
+    monkeypatch.delenv('RMW_FASTRTPS_PUBLICATION_MODE', raising=False)
+    arguments = {name: default for name, (default, _) in LAUNCH_ARGUMENTS.items()}
+    for node in nodes_for(launch_module, arguments).values():
+        assert node.kwargs['additional_env'] == {}
