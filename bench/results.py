@@ -162,8 +162,8 @@ def render(name, path=PATH):
         fig = by_id.get(fid)
         section = fid.split('.', 1)[0]
         if fig is None:
-            rows.append([f'`{fid}`', f'not in bench/results.json: run `python -m bench '
-                         f'{section}`', '', '', '', ''])
+            rows.append([f'`{fid}`', f'not in bench/results.json: run `make bench '
+                         f'BENCH={section}`', '', '', '', ''])
             continue
         if section not in used:
             used.append(section)
@@ -181,7 +181,7 @@ def render(name, path=PATH):
     cores = '/'.join(str(c) for c in sorted({results['sections'][s]['cores'] for s in used}))
     head = 'No figures in `bench/results.json` yet: run `make bench`.'
     if used:
-        head = (f'Generated from `bench/results.json`: `python -m bench` sections run on '
+        head = (f'Generated from `bench/results.json`: `make bench` sections run on '
                 f'{cores} cores, {", ".join(runs)}. Ratio = figure / floor (on the p99 of a '
                 'distribution, on the median of the per-call figures); Load = the 1-minute '
                 'load average over the measurement.')

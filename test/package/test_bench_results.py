@@ -89,7 +89,7 @@ def test_render_shows_each_figure_and_names_a_missing_one(tmp_path, monkeypatch)
     assert rows[0].split(' | ')[1:5] == ['p50 1.00 / p99 2.00 us (n = 10)',
                                          'bare: p50 0.500 / p99 1.00 us (n = 10)', '2.00',
                                          'p99 < 3 us: met']
-    assert 'not in bench/results.json: run `python -m bench ros`' in rows[1]
+    assert 'not in bench/results.json: run `make bench BENCH=ros`' in rows[1]
 
 
 def test_update_replaces_only_the_section_it_ran(tmp_path):
