@@ -432,14 +432,16 @@ def report_watchdog(rows):
         ms = round(after_step * 1e3)
         tail = '' if timeout == 0.1 else f'_timeout_{round(timeout * 1e3)}ms'
         fid = f'faults.u_zero_{victim}_{ms}ms{tail}'
-        limit = (timeout + PERIOD) * 1e3
+        # The commands in flight still reach the plant after a controller's death (for the
+        # deadtime); the watchdog's time starts when they are spent.
+        spent = DEADTIME if victim == 'controller' else 0.0
+        limit = (spent + timeout + PERIOD) * 1e3
+        goal_text = ('deadtime + ' if spent else '') + 'command_timeout + one period'
         figure(fid, f'kill -9 of the {victim} {ms} ms after a 200 -> 1500 N step, '
                f'command_timeout {timeout * 1e3:.0f} ms: applied u = 0 after the kill',
                percentiles([r['u_zero_after_kill_s'] * 1e3 for r in group]), ' ms',
-               goal=(f'<= command_timeout + one period ({limit:.0f} ms)',
-                     lambda v, limit=limit: v <= limit),
-               floor_reason='the watchdog waits command_timeout of silence by design',
-               note='the goal allows the scheduling of a loaded machine on top')
+               goal=(f'<= {goal_text} ({limit:.0f} ms)', lambda v, limit=limit: v <= limit),
+               floor_reason='the watchdog waits command_timeout of silence by design')
         figure(fid.replace('u_zero', 'force_change'), f'kill -9 of the {victim} {ms} ms after '
                f'the step, command_timeout {timeout * 1e3:.0f} ms: force change in the 1 s '
                'after the commands in flight are spent',
