@@ -71,7 +71,16 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def _raise_stopped(signum, frame):
+    # One stop only: the nodes are now stopped in order (each killed after its timeout), and
+    # a second Ctrl-C must not break that off (leaving nodes running) or the summary.
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _already_stopping)
     raise Stopped(signal.Signals(signum).name)
+
+
+def _already_stopping(signum, frame):
+    print(f'bringup: {signal.Signals(signum).name} ignored: already stopping (every node is '
+          'stopped in order, killed after its timeout)', file=sys.stderr)
 
 
 def _target_spec(profile):

@@ -123,3 +123,24 @@ def test_ctrl_c_ends_a_run_without_duration_with_its_summary(ros, tmp_path):
     lines = [line for line in err.splitlines() if line.startswith('bringup:')]
     assert len(lines) == 1 and 'stopped by SIGINT' in lines[0], lines
     assert 'Traceback' not in err
+
+
+def test_repeated_stop_signals_do_not_break_off_the_stop(ros, tmp_path):
+    # An impatient user presses Ctrl-C again (and a supervisor sends SIGTERM) while bringup
+    # stops the nodes and writes the summary: the later signals are ignored with a line each.
+    proc = start_controlling(ros, tmp_path)
+    nodes = children(proc.pid)
+
+    def signals():
+        os.killpg(proc.pid, signal.SIGINT)
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
+            time.sleep(0.05)
+            if proc.poll() is None:
+                proc.send_signal(sig)
+    code, out, err, left = stop(proc, nodes, signals)
+    assert code == 0 and left == [], err[-2000:]
+    assert 'Traceback' not in err, err[-3000:]
+    summary = json.loads(out)
+    assert summary['interrupted'] == 'SIGINT'
+    assert summary['exit_codes'] == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
+    assert 'ignored: already stopping' in err
