@@ -574,6 +574,15 @@ def write_sweep(path, settings, name, records, fixed=None):
     Path(path).write_text('\n'.join(lines))
 
 
+def read_sweep(path):
+    """Return the records of a sweep's JSON-lines file (``sweep-NAME.jsonl``), in order."""
+    path = Path(path)
+    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if not records or any(r.get('kind') != 'sweep' for r in records):
+        raise ValueError(f'{path}: not a sweep log (a record of another kind, or none)')
+    return records
+
+
 def main(argv=None):
     """``experiments calibrate``: run or continue a search; return 0, or 2 on bad input."""
     import argparse

@@ -77,6 +77,24 @@ def _tune(jobs):
         td: analysis.recommend(td, 45.0, **plant) for td in (0.03, 0.1, 0.3, 0.6)}}
 
 
+CALIBRATION = ROOT / 'docs' / 'experiments' / 'calibration'
+
+
+def _calibration(jobs):
+    # The committed output of the 40-minute search and of the flow-gain sweep, read back with
+    # calibrate's own readers (seconds): rerunning the search is the command's job, not docs'.
+    from hydro_force_control.study import calibrate
+    settings = calibrate.Settings()
+    report = (CALIBRATION / 'calibration.md').read_text()
+    wall = re.search(r'([0-9.]+) min of wall time', report)
+    if wall is None:
+        raise ValueError(f'{CALIBRATION / "calibration.md"}: no "min of wall time" in the header')
+    return {'settings': settings,
+            'records': calibrate.read_log(CALIBRATION / 'search.jsonl', settings),
+            'wall_minutes': float(wall.group(1)),
+            'sweep': calibrate.read_sweep(CALIBRATION / 'sweep-flow_gain.jsonl')}
+
+
 @dataclass(frozen=True)
 class Study:
     """A study the figures come from: the command it stands for and ``run(jobs)``."""
@@ -95,6 +113,8 @@ STUDIES = {
     'identify': Study('python -m hydro_force_control.study.identify --plants 20 --seed 0',
                       _identify),
     'tune': Study('tune --deadtime 0.03 / 0.1 / 0.3 / 0.6', _tune),
+    'calibration': Study('experiments calibrate --minutes 40 (+ --sweep flow_gain=...): '
+                         'its committed log in docs/experiments/calibration/', _calibration),
 }
 
 
@@ -912,3 +932,219 @@ def _fc_steady_priors(result):
     r, mine, true = max(ratios, key=lambda x: x[0])
     return (f'{over} of {len(ratios)} runs with wrong priors exceed 1.5x the steady error with '
             f'the true ones (worst {r:.2g}x, {mine:.0f} N against {true:.0f} N)')
+
+
+# ---------------------------------------------------------------- calibration (committed log)
+def _held(record):
+    return [i for i, v in record['claims'].items() if v[0]]
+
+
+def _failed(record):
+    return [i for i, v in record['claims'].items() if not v[0]]
+
+
+def _cal_base(r):
+    # generation 0 starts with the base preset itself, then the argued seeds (calibrate.SEEDS)
+    return [x for x in r['records'] if x['generation'] == 0]
+
+
+def _and(items):
+    items = list(items)
+    return ' and '.join(items) if len(items) < 3 else ', '.join(items[:-1]) + f' and {items[-1]}'
+
+
+@figure('cal_search', 'calibration')
+def _cal_search(r):
+    records = r['records']
+    complete = sum(1 for x in records if x['complete'])
+    worker = sum(x['wall_time'] for x in records) / 60.0
+    return (f'{len(records)} candidates, {complete} of them on every experiment and '
+            f'{len(records) - complete} stopped early, in {r["wall_minutes"]:.0f} min of wall '
+            f'time on two workers ({worker:.0f} min of worker time)')
+
+
+@figure('cal_best_held', 'calibration')
+def _cal_best_held(r):
+    from hydro_force_control.study import calibrate
+    best = calibrate.best_records(r['records'], 1)[0]
+    base = _cal_base(r)[0]
+    if best['held'] <= base['held']:
+        return (f"none holds more than the {base['held']} of {base['total']} claims "
+                '`paper_lab` held then')
+    return (f"the best holds {best['held']} of {best['total']} claims against the "
+            f"{base['held']} `paper_lab` held then")
+
+
+#: how the README names the search's dimensions (label, factor to the unit, unit)
+_CAL_LABELS = {'flow_gain': ('flow gain', 1.0, ''),
+               'friction_smoothing_velocity': ('pre-sliding velocity', 1e3, ' mm/s'),
+               'rubber.environment_damping': ("the rubber's damping", 1.0, ' N s/m'),
+               'rubber.environment_stiffness': ("the rubber's stiffness", 1.0, ' N/m'),
+               'coulomb_friction': ('Coulomb friction', 1.0, ' N'),
+               'air_fraction': ('air', 100.0, ' %')}
+#: a parameter of the best candidate further than this from the base is named
+_CAL_NAMED = 0.1
+
+
+def _cal_num(x):
+    return f'{x:.2g}' if abs(x) < 100 else f'{x:.0f}'
+
+
+@figure('cal_best_values', 'calibration')
+def _cal_best_values(r):
+    from hydro_force_control.study import calibrate
+    settings = r['settings']
+    best = calibrate.best_records(r['records'], 1)[0]['values']
+    base = calibrate.base_values(settings)
+    named, rest = [], 0.0
+    for d in settings.space:
+        # relative to the base value (to the range's top where the base is 0: an off branch)
+        change = abs(best[d.name] - base[d.name]) / (abs(base[d.name]) or d.hi)
+        if change <= _CAL_NAMED:
+            rest = max(rest, change)
+            continue
+        label, factor, unit = _CAL_LABELS.get(d.name, (f'`{d.name}`', 1.0, ''))
+        named.append(f'{label} {_cal_num(best[d.name] * factor)} instead of '
+                     f'{_cal_num(base[d.name] * factor)}{unit}')
+    return ', '.join(named) + f', the rest within {100 * rest:.0f} %'
+
+
+@figure('cal_best_trade', 'calibration')
+def _cal_best_trade(r):
+    from hydro_force_control.study import calibrate
+    best = calibrate.best_records(r['records'], 1)[0]
+    base = _cal_base(r)[0]
+    gained = [i for i in _held(best) if i in _failed(base)]
+    lost = [i for i in _failed(best) if i in _held(base)]
+    return f'trade {_and(gained) or "nothing"} for {_and(lost) or "nothing"}'
+
+
+@figure('cal_seeds_held', 'calibration')
+def _cal_seeds_held(r):
+    # calibrate.SEEDS: a uniform flow gain, two notched spools, then the viscoelastic rubber
+    seeds = _cal_base(r)[1:]
+    return span([x['held'] for x in seeds[:3]])
+
+
+@figure('cal_visco_held', 'calibration')
+def _cal_visco_held(r):
+    base, *seeds = _cal_base(r)
+    visco = seeds[3]
+    same = _failed(visco) == _failed(base)
+    return f"{visco['held']}" + (f' (the same {_count(len(_failed(base)))} fail)' if same else
+                                 f' (failing {_and(_failed(visco))})')
+
+
+def _count(n):
+    words = ('no', 'one', 'two', 'three', 'four', 'five', 'six', 'seven', 'eight', 'nine')
+    return words[n] if n < len(words) else str(n)
+
+
+@figure('cal_never_held', 'calibration')
+def _cal_never_held(r):
+    from hydro_force_control.study import calibrate
+    return _and(c for c, share, _, _ in calibrate.tradeoffs(r['records']) if share == 0.0)
+
+
+# the flow-gain sweep
+def _sweep_claim(record, claim):
+    holds, _, measured = record['claims'][claim]
+    return holds, measured
+
+
+def _e1c_rubber(record):
+    # E1(c)'s reading: 'rubber 0.42, 0.41, 0.39 s; steel ...' (never: the step does not settle)
+    text = _sweep_claim(record, 'E1(c)')[1].split(';')[0]
+    return [math.nan if v.strip() == 'never' else float(v)
+            for v in text.replace('rubber', '').replace(' s', '').split(',')]
+
+
+def _first_holding(records, claim):
+    return next((x['value'] for x in records if _sweep_claim(x, claim)[0]), None)
+
+
+@figure('cal_sweep_table', 'calibration')
+def _cal_sweep_table(r):
+    from hydro_force_control.text import markdown_table
+    records = r['sweep']
+    most = max(x['held'] for x in records)
+
+    def bold(text, yes):
+        return f'**{text}**' if yes else text
+
+    def e2c(x):
+        holds, measured = _sweep_claim(x, 'E2(c)')
+        m = re.search(r'settles in (\S+?)(?: s)?, overshoot (\d+) %', measured)
+        settle = m.group(1) if m else '?'
+        if holds:
+            return f'yes ({settle} s, {m.group(2)} %)' if x['held'] == most else 'yes'
+        first_no = x is next(y for y in records if y['value'] > best_value
+                             and not _sweep_claim(y, 'E2(c)')[0])
+        if first_no:
+            tail = 'never settles' if settle == 'never' else f'settles in {settle} s'
+            return f'no ({m.group(2)} %, {tail})'
+        return 'no'
+
+    best_value = next(x['value'] for x in records if x['held'] == most)
+    e5b_first, e4b_first = (_first_holding(records, c) for c in ('E5(b)', 'E4(b)'))
+
+    def e5b(x):
+        gain = re.search(r'gain >= ([0-9.]+)', _sweep_claim(x, 'E5(b)')[1]).group(1)
+        return bold(gain, x['value'] == e5b_first)
+
+    def e4b(x):
+        best = re.search(r'best T\^_d = ([0-9.]+) s', _sweep_claim(x, 'E4(b)')[1]).group(1)
+        return bold(best, x['value'] == e4b_first)
+
+    def e1ab(x):
+        a, b = (_sweep_claim(x, c)[0] for c in ('E1(a)', 'E1(b)'))
+        return 'yes' if a and b else ('no' if not (a or b) else
+                                      ('steel: no' if a else 'rubber: no'))
+
+    def e1c(x):
+        values = _e1c_rubber(x)
+        return 'never' if all(math.isnan(v) for v in values) else f"{span(values, '{:.2f}')} s"
+
+    def yes(x, claim):
+        return 'yes' if _sweep_claim(x, claim)[0] else 'no'
+
+    rows = [('claims held',) + tuple(bold(x['held'], x['held'] == most) for x in records),
+            ('E2(c): B_x = 5e4 good at 0.3 s',) + tuple(e2c(x) for x in records),
+            ('E5(b): gain up to 0.2 Hz (>= 0.8)',) + tuple(e5b(x) for x in records),
+            ('E4(b): best T^_d for T_d = 0.6 s',) + tuple(e4b(x) for x in records),
+            ('E4(e): over-estimate leaves a bias',) + tuple(yes(x, 'E4(e)') for x in records),
+            ('E1(a)/(b): converges',) + tuple(e1ab(x) for x in records),
+            ('E1(c): rubber settling (0.5-1.0 s)',) + tuple(e1c(x) for x in records)]
+    return markdown_table(('flow gain',) + tuple(f"{x['value']:g}" for x in records), rows)
+
+
+@figure('cal_sweep_e2c_last', 'calibration')
+def _cal_sweep_e2c_last(r):
+    return f"{max(x['value'] for x in r['sweep'] if _sweep_claim(x, 'E2(c)')[0]):g}"
+
+
+@figure('cal_sweep_e4b_first', 'calibration')
+def _cal_sweep_e4b_first(r):
+    return f"{_first_holding(r['sweep'], 'E4(b)'):g}"
+
+
+@figure('cal_sweep_e5b_first', 'calibration')
+def _cal_sweep_e5b_first(r):
+    return f"{_first_holding(r['sweep'], 'E5(b)'):g}"
+
+
+@figure('cal_sweep_e1c_span', 'calibration')
+def _cal_sweep_e1c_span(r):
+    return span([v for x in r['sweep'] for v in _e1c_rubber(x)], '{:.2f}')
+
+
+@figure('cal_sweep_e1c_slowest', 'calibration')
+def _cal_sweep_e1c_slowest(r):
+    records = r['sweep']
+    slowest = max(records, key=lambda x: max(v for v in _e1c_rubber(x) if not math.isnan(v))
+                  if not all(math.isnan(v) for v in _e1c_rubber(x)) else -1.0)
+    most = max(records, key=lambda x: x['held'])
+    lost = [i for i in _failed(slowest) if i in _held(most)]
+    worst = max(v for v in _e1c_rubber(slowest) if not math.isnan(v))
+    return (f"{worst:.2f} s at a gain of {slowest['value']:g}) has already lost "
+            f"{_and(lost)} (held at {most['value']:g}")

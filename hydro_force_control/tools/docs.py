@@ -6,7 +6,8 @@ Regenerate the generated sections of the README and docs/ and every documented f
 parameter and topic tables, from the code's declarations, in a second) and then every figure
 between ``<!-- fig:NAME -->`` and ``<!-- /fig -->`` in README.md and docs/*.md from the studies
 that produce it (``study.figures``: the experiments on both presets, the comparison, the
-first-contact study, the identification goals and ``tune``; about 6 minutes on two idle cores).
+first-contact study, the identification goals and ``tune``; about 6 minutes on two idle cores;
+the calibration search's figures are read from its committed log).
 ``--tables`` does the tables only; ``--check`` only reports (exit 1) which ones differ.
 """
 

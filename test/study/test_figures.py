@@ -94,6 +94,16 @@ def test_docs_tables_mode_is_current_and_fast():
     assert docs.main(['--check', '--tables']) == 0
 
 
+def test_the_calibration_figures_say_what_the_committed_search_log_gives():
+    # The calibration study only reads docs/experiments/calibration/ (seconds), so it is fast.
+    names = [n for n, f in figures.FIGURES.items() if f.study == 'calibration']
+    values = figures.render(names, figures.STUDIES['calibration'].run(1))
+    stale = figures.differences(values)
+    assert stale == [], 'run `make docs`; stale figures:\n' + '\n'.join(
+        f'{rel} fig:{name}: text {old!r}, computed {new!r}' for rel, name, old, new in stale)
+    assert values['cal_search'].startswith('111 candidates')
+
+
 # ---------------------------------------------------------------- slow: text against studies
 _RESULTS = {}
 
