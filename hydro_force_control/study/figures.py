@@ -1148,3 +1148,182 @@ def _cal_sweep_e1c_slowest(r):
     worst = max(v for v in _e1c_rubber(slowest) if not math.isnan(v))
     return (f"{worst:.2f} s at a gain of {slowest['value']:g}) has already lost "
             f"{_and(lost)} (held at {most['value']:g}")
+
+
+# ---------------------------------------------------------------- compare: docs/comparison.md
+def _steel_0p3(results):
+    # the comparison has no E3 steel case at 0.3 s: the deadtime sweep's exact estimate is it
+    return _case(results, 'deadtime_sweep', 'steel', 1.0)
+
+
+def _ranked_baselines(runs):
+    return sorted(BASELINES, key=lambda c: (runs[c]['contact_losses'] > 0,
+                                            runs[c]['steady_rms_max']))
+
+
+@figure('cmp_paper_sweeps', 'compare')
+def _cmp_paper_sweeps(results):
+    values = _sweep_values(results, PAPER, 'rubber') + _sweep_values(results, PAPER, 'steel')
+    return f'from {min(values):.1f} to {max(values):.0f} N'
+
+
+@figure('cmp_guard_0p6_long', 'compare')
+def _cmp_guard_0p6_long(results):
+    runs = {env: _case(results, 'E3', f'{env} T_d=0.6') for env in ('rubber', 'steel')}
+    best = {env: _best_baseline(r) for env, r in runs.items()}
+    env = min(best, key=lambda e: best[e][1])
+    guard = [runs[e][GUARD] for e in runs]
+    paper = [runs[e][PAPER] for e in runs]
+    return (f"{guard[0]['steady_rms_max']:.1f} N (rubber) and {guard[1]['steady_rms_max']:.1f} "
+            f"N (steel) against {paper[0]['steady_rms_max']:.0f} N and "
+            f"{paper[1]['steady_rms_max']:.0f} N for (36) and {best[env][1]:.0f} N for the best "
+            f'baseline ({_NAMES[best[env][0]]} on {env}), with a first-impact overshoot of '
+            f"{span([g['first_overshoot_pct'] for g in guard])} % instead of "
+            f"{span([p['first_overshoot_pct'] for p in paper])} %")
+
+
+def _chirp_runs(results):
+    return _case(results, 'E5b', 'E5(b) chirp T_d=0.6')
+
+
+_CHIRP_FREQS = (0.125, 0.25, 0.4)
+
+
+@figure('cmp_guard_chirp', 'compare')
+def _cmp_guard_chirp(results):
+    runs = _chirp_runs(results)
+
+    def gains(m):
+        return ' / '.join(f'{_chirp_gain(m, x):.2f}' for x in _CHIRP_FREQS)
+    return (f"{runs[GUARD]['tracking_rms']:.0f} N (Smith {runs['smith']['tracking_rms']:.0f} N, "
+            f"(36) {runs[PAPER]['tracking_rms']:.0f} N) and its gain {gains(runs[GUARD])} at "
+            f"{' / '.join(f'{x:g}' for x in _CHIRP_FREQS)} Hz ({gains(runs[PAPER])} for (36))")
+
+
+@figure('cmp_eq13_losses_rest', 'compare')
+def _cmp_eq13_losses_rest(results):
+    at = [_case(results, 'E3', f'{env} T_d=0.6')['paper (13)']['contact_losses']
+          for env in ('rubber', 'steel')]
+    return (f"{span(at)} at 0.6 s, {_chirp_runs(results)['paper (13)']['contact_losses']} in "
+            'the chirp')
+
+
+@figure('cmp_paper_lost_cases', 'compare')
+def _cmp_paper_lost_cases(results):
+    runs = [r.metrics for c, r in results.values() if c.controller == PAPER]
+    lost = sum(1 for m in runs if m['contact_losses'] > 0)
+    return f"{'none' if lost == 0 else lost} of the {len(runs)} cases"
+
+
+@figure('cmp_accuracy_0p3', 'compare')
+def _cmp_accuracy_0p3(results):
+    rubber, steel = _case(results, 'E3', 'rubber T_d=0.3'), _steel_0p3(results)
+    r1, s1, s2 = _ranked_baselines(rubber)[0], *_ranked_baselines(steel)[:2]
+    return (f"{rubber[PAPER]['steady_rms_max']:.1f} N steady RMS on rubber and "
+            f"{steel[PAPER]['steady_rms_max']:.1f} N on steel. The best baseline gets "
+            f"{rubber[r1]['steady_rms_max']:.0f} N ({_NAMES[r1]}) and "
+            f"{steel[s1]['steady_rms_max']:.0f} N ({_NAMES[s1]}) / "
+            f"{steel[s2]['steady_rms_max']:.0f} N ({_NAMES[s2]})")
+
+
+@figure('cmp_settled_0p3', 'compare')
+def _cmp_settled_0p3(results):
+    runs = _case(results, 'E3', 'rubber T_d=0.3')
+    settled = [c for c in ('paper (13)',) + BASELINES
+               if not runs[c]['plateaus_settled'].startswith('0/')]
+    n, total = runs[PAPER]['plateaus_settled'].split('/')
+    lead = ("the only one of the paper's controllers and the baselines that settles any plateau"
+            if not settled else f"not alone in settling plateaus ({', '.join(settled)} too)")
+    return f'{lead} ({n} of {total} on rubber'
+
+
+@figure('cmp_first_contact_0p3', 'compare')
+def _cmp_first_contact_0p3(results):
+    runs = _case(results, 'E3', 'rubber T_d=0.3')
+    return (f"{runs[PAPER]['first_contact']:.2f} s after the start, "
+            f"{span([runs[c]['first_contact'] for c in BASELINES], '{:.2g}')} s for the "
+            'baselines')
+
+
+def _over_cases(results):
+    return [_case(results, 'deadtime_sweep', env, 1.5) for env in ('rubber', 'steel')] + \
+        [_case(results, 'stiffness_sweep', env, 2.0) for env in ('rubber', 'steel')]
+
+
+@figure('cmp_over_estimates', 'compare')
+def _cmp_over_estimates(results):
+    cases = _over_cases(results)
+    p = [runs[PAPER]['steady_rms_max'] for runs in cases]
+    best = all(runs[PAPER]['steady_rms_max'] < min(runs[c]['steady_rms_max'] for c in BASELINES)
+               and runs[PAPER]['contact_losses'] == 0 for runs in cases)
+    base = [runs[c]['steady_rms_max'] for runs in cases for c in BASELINES]
+    return (f'With `T^_d/T_d` = 1.5, (36) gets {p[0]:.0f} N (rubber) and {p[1]:.0f} N (steel). '
+            f'With `K^_r/K_r` = 2 it gets {p[2]:.0f} N and {p[3]:.1f} N. It '
+            + ('stays best in all of these' if best else 'is not best in all of these')
+            + f'. The baselines tuned from the same wrong estimates slow down to '
+            f'{span(base)} N')
+
+
+@figure('cmp_first_impact', 'compare')
+def _cmp_first_impact(results):
+    at03 = _case(results, 'E3', 'rubber T_d=0.3')[PAPER]['first_overshoot_pct']
+    at06 = [_case(results, 'E3', f'{env} T_d=0.6')[PAPER]['first_overshoot_pct']
+            for env in ('rubber', 'steel')]
+    return f'{at03:.0f} % overshoot at 0.3 s and {span(at06)} % at 0.6 s'
+
+
+@figure('cmp_first_impact_baselines', 'compare')
+def _cmp_first_impact_baselines(results):
+    others = [r.metrics['first_overshoot_pct'] for c, r in results.values()
+              if c.controller in ('smith', 'proxy large B_x') and c.group != 'E5b']
+    return span(others)
+
+
+@figure('cmp_bias_0p6', 'compare')
+def _cmp_bias_0p6(results):
+    plateaus = [_case(results, 'E3', f'{env} T_d=0.6')[PAPER]['plateaus']
+                for env in ('rubber', 'steel')]
+    first = [abs(p[0]['steady_bias']) for p in plateaus]
+    later = [abs(x['steady_bias']) for p in plateaus for x in p[1:]]
+    return (f'a {span(first)} N bias at the end of the first (200 N) plateau ({span(later)} N '
+            'on the later ones)')
+
+
+@figure('cmp_chirp_smith', 'compare')
+def _cmp_chirp_smith(results):
+    runs = _chirp_runs(results)
+    smith, paper = runs['smith'], runs[PAPER]
+    stable = [c for c in (PAPER,) + BASELINES if runs[c]['contact_losses'] == 0]
+    top = all(_chirp_gain(paper, x) >= max(_chirp_gain(runs[c], x) for c in stable)
+              for x in (0.25, 0.4))
+    lower = 'a lower' if smith['tracking_rms'] < paper['tracking_rms'] else 'a higher'
+    less = 'less' if _chirp_gain(smith, 0.25) < _chirp_gain(paper, 0.25) else 'more'
+    return (f"Smith has {lower} tracking RMS than (36) ({smith['tracking_rms']:.0f} N against "
+            f"{paper['tracking_rms']:.0f} N), but {less} gain "
+            f'at 0.25 Hz ({_chirp_gain(smith, 0.25):.2f} against {_chirp_gain(paper, 0.25):.2f})'
+            '. (36) ' + ('keeps' if top else 'does not keep') + ' the highest gain of the '
+            "paper's controllers and the baselines that keep contact at 0.25-0.4 Hz")
+
+
+@figure('cmp_sluggish', 'compare')
+def _cmp_sluggish(results):
+    slow = ('admittance', 'pi')
+    cases = [_case(results, 'E3', 'rubber T_d=0.3'), _steel_0p3(results)]
+    rms = [runs[c]['steady_rms_max'] for runs in cases for c in slow]
+    first = [runs[c]['first_contact'] for runs in cases for c in slow]
+    under = [(cid, r.metrics['contact_losses']) for cid in _steps_cases(results)
+             if cid[0] == 'deadtime_sweep' and cid[2] < 1.0
+             for c, r in results.values()
+             if c.controller in slow and (c.group, c.case, c.ratio) == cid]
+    losses = [n for _, n in under if n > 0]
+    return (f'{span(rms)} N steady RMS, first contact after {span(first, "{:.2g}")} s. With '
+            f'under-estimated deadtime they lose contact in {len(losses)} of {len(under)} runs '
+            f'({span(losses)} time{"s" if max(losses, default=0) > 1 else ""} each)')
+
+
+@figure('cmp_smith_fragile', 'compare')
+def _cmp_smith_fragile(results):
+    bad = _case(results, 'deadtime_sweep', 'rubber', 0.75)['smith']
+    exact = _case(results, 'deadtime_sweep', 'rubber', 1.0)['smith']
+    return (f"{bad['steady_rms_max']:.0f} N RMS, {bad['oscillation_max']:.0f} N oscillation "
+            f"against {exact['steady_rms_max']:.0f} N when exact")
