@@ -1327,3 +1327,149 @@ def _cmp_smith_fragile(results):
     exact = _case(results, 'deadtime_sweep', 'rubber', 1.0)['smith']
     return (f"{bad['steady_rms_max']:.0f} N RMS, {bad['oscillation_max']:.0f} N oscillation "
             f"against {exact['steady_rms_max']:.0f} N when exact")
+
+
+# ---------------------------------------------------------------- first-contact: section 5
+def _fc_rec_ref(result):
+    _, config = result
+    return _fc(result, config['recommended']), _fc(result, config['reference'])
+
+
+def _fc_approach(result, controller):
+    # the free approach of the 5 mm gap: first contact, s after the step
+    return _g2([m['first_contact'] for cid, m in _fc(result, controller).items()
+                if cid[3] == 0.005])
+
+
+@figure('fc_approach_guard', 'first_contact')
+def _fc_approach_guard(result):
+    return _fc_approach(result, result[1]['recommended'])
+
+
+@figure('fc_approach_ref', 'first_contact')
+def _fc_approach_ref(result):
+    return _fc_approach(result, result[1]['reference'])
+
+
+@figure('fc_s5_peaks', 'first_contact')
+def _fc_s5_peaks(result):
+    rec, ref = _fc_rec_ref(result)
+    guard = _fc(result, 'guard')
+    at = ref[(1.2, 'rubber', 200.0, 0.0002)]['peak_ratio']
+    losses = sum(m['contact_losses'] for m in rec.values())
+    peaks = [span([m['peak_ratio'] for m in runs.values()], '{:.2f}')
+             for runs in (rec, ref, guard)]
+    return (f'{peaks[0]} `f_d` in all {len(rec)} cases (eq. (36): {peaks[1]}, {at:.2g} at 1.2 s '
+            'on rubber) with ' + ('no contact loss' if losses == 0 else f'{losses} contact losses')
+            + f'; the guard alone at {peaks[2]}')
+
+
+@figure('fc_s5_retreat', 'first_contact')
+def _fc_s5_retreat(result):
+    rec, ref = _fc_rec_ref(result)
+    worst = max(m['retreat_share'] for m in rec.values())
+    lead = ('No approach sample falls' if worst == 0 else
+            f'Up to {100 * worst:.0f} % of the approach samples fall')
+    return (f'{lead} into the retreat branch (eq. (36): '
+            f"{span([100 * m['retreat_share'] for m in ref.values()])} %)")
+
+
+@figure('fc_s5_baselines', 'first_contact')
+def _fc_s5_baselines(result):
+    rec, _ = _fc_rec_ref(result)
+    smith, large = _fc(result, 'smith'), _fc(result, 'proxy large B_x')
+    peaks = [span([m['peak_ratio'] for m in runs.values()], '{:.2f}') for runs in (smith, large)]
+    later = []
+    for runs in (smith, large):
+        ratio = [runs[cid]['t_09'] / rec[cid]['t_09'] for cid in runs]
+        later.append(f'{_g2(ratio)}x (median {median(ratio):.2g}x)')
+    lower = sum(smith[cid]['steady_rms'] < rec[cid]['steady_rms'] for cid in rec)
+    return (f'(Smith {peaks[0]}, large `B_x` {peaks[1]} `f_d`) but reach 0.9 `f_d` later: '
+            f"{later[0]} and {later[1]} the time of the guard with estimation; Smith's steady "
+            f'error is lower in {lower} of the {len(rec)} runs')
+
+
+@figure('fc_s5_accuracy', 'first_contact')
+def _fc_s5_accuracy(result):
+    rec, ref = _fc_rec_ref(result)
+    guard = _fc(result, 'guard')
+    tds = sorted({cid[0] for cid in ref})
+
+    def rms(runs):
+        return ' / '.join(_g2([m['steady_rms'] for cid, m in runs.items() if cid[0] == td])
+                          for td in tds)
+    return f'{rms(rec)} N against {rms(ref)} N for eq. (36). The guard alone has {rms(guard)} N'
+
+
+@figure('fc_s5_estimates', 'first_contact')
+def _fc_s5_estimates(result):
+    rec, _ = _fc_rec_ref(result)
+    td_err = [100 * m['td_error'] for m in rec.values()]
+    return (f"`K^_r` ends within {100 * max(abs(m['k_error']) for m in rec.values()):.2g} % and "
+            f"`T^_d` within {span(td_err, '{:+.0f}', ' to ').lstrip('+')} %")
+
+
+@figure('fc_s5_priors', 'first_contact')
+def _fc_s5_priors(result):
+    names = ('`K^_r` x0.25', 'x4', '`T^_d` x0.5', 'x2')
+    parts = []
+    for name, prior in zip(names, _PRIORS):
+        key = 'k_converged' if prior[0] == 'stiffness' else 'td_converged'
+        times = [m[key] if math.isfinite(m[key]) else math.inf
+                 for _, m in _fc_prior(result, prior)]
+        parts.append(f'{median(times):.2g} / {max(times):.2g} s from {name}')
+    n = sum(m['contact_losses'] for prior in _PRIORS for _, m in _fc_prior(result, prior))
+    return (', '.join(parts[:-1]) + f' and {parts[-1]}; '
+            + ('no run loses contact' if n == 0 else f'{n} contact losses'))
+
+
+@figure('fc_s5_cost', 'first_contact')
+def _fc_s5_cost(result):
+    from hydro_force_control.study import first_contact
+    rec, ref = _fc_rec_ref(result)
+    ratio = [rec[cid]['t_09'] / ref[cid]['t_09'] for cid in rec]
+    met = sum(r <= first_contact.T09_RATIO_LIMIT for r in ratio)
+    return (f'{_g2(ratio)}x that of eq. (36) (median {median(ratio):.2g}x): the goal of '
+            f'{first_contact.T09_RATIO_LIMIT:g}x is met in '
+            + ('no case' if met == 0 else f'{met} of {len(ratio)} cases'))
+
+
+@figure('fc_s5_floor', 'first_contact')
+def _fc_s5_floor(result):
+    from hydro_force_control.study import first_contact
+    rec, ref = _fc_rec_ref(result)
+    blocked = sum(1 for cid in rec if rec[cid]['floor_t09'] / ref[cid]['t_09']
+                  > first_contact.T09_RATIO_LIMIT)
+    over = [rec[cid]['t_09'] / rec[cid]['floor_t09'] for cid in rec]
+    return (f'exceeds {first_contact.T09_RATIO_LIMIT:g}x in {blocked} of the {len(rec)} cases '
+            f'(stiff block, small target, long deadtime, 5 mm gap), and the guard is '
+            f'{_g2(over)}x above the floor')
+
+
+@figure('fc_s5_stiff_prior', 'first_contact')
+def _fc_s5_stiff_prior(result):
+    from hydro_force_control.study import first_contact
+    k = [m['k_converged'] for _, m in _fc_prior(result, ('stiffness', 4.0))]
+    k = [t if math.isfinite(t) else math.inf for t in k]
+    slow = [t for t in k if t > first_contact.STIFFNESS_WITHIN]
+    return f'{_g2(slow)} s after contact in {len(slow)} of {len(k)} runs'
+
+
+@figure('fc_s5_td_prior', 'first_contact')
+def _fc_s5_td_prior(result):
+    from hydro_force_control.study import first_contact
+    runs = [(c.case_id[3], m['td_converged'] if math.isfinite(m['td_converged']) else math.inf)
+            for c, m in _fc_prior(result, ('deadtime', 2.0))]
+    slow = [(gap, t) for gap, t in runs if t > first_contact.DEADTIME_WITHIN]
+    wide = [t for gap, t in slow if gap == 0.005]
+    near = [t for gap, t in slow if gap != 0.005]
+    text = f'{_g2(wide)} s in {_count(len(wide))} runs' if wide else 'in no run'
+    if near:
+        text += (f"; {_g2(near)} s {'once' if len(near) == 1 else f'in {len(near)} runs'} at "
+                 '0.2 mm')
+    return text
+
+
+@figure('fc_s5_soft_peak', 'first_contact')
+def _fc_s5_soft_peak(result):
+    return _g2([m['peak_ratio'] for _, m in _fc_prior(result, ('stiffness', 0.25))])
