@@ -22,6 +22,8 @@ import re
 import statistics
 from typing import Callable
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[2]
 
 #: ``<!-- fig:NAME -->VALUE<!-- /fig -->``; NAME is lower case, digits and ``_``.
@@ -73,8 +75,15 @@ def _tune(jobs):
     from hydro_force_control import analysis
     rig = analysis.PAPER_RIG
     plant = {k: rig[k] for k in ('M', 'B', 'M_x', 'K_r', 'W_0')}
+    # tune's default table (B_x 1e4-2e5, T = 0.01 s) as tune computes it, and the recommendations
+    b_xs = (1e4, 5e4, 1e5, 2e5)
     return {'plant': plant, 'recommend': {
-        td: analysis.recommend(td, 45.0, **plant) for td in (0.03, 0.1, 0.3, 0.6)}}
+        td: analysis.recommend(td, 45.0, **plant) for td in (0.03, 0.1, 0.3, 0.6)},
+        'table': {b_x: {'cond': analysis.stability_condition(B_x=b_x, **plant),
+                        'eigenvalues': analysis.eigenvalues(B_x=b_x, **plant),
+                        'delay_margin': analysis.delay_margin(B_x=b_x, **plant),
+                        'd_max': analysis.max_stable_delay_samples(T=0.01, B_x=b_x, **plant)}
+                  for b_x in b_xs}}
 
 
 CALIBRATION = ROOT / 'docs' / 'experiments' / 'calibration'
@@ -93,6 +102,16 @@ def _calibration(jobs):
             'records': calibrate.read_log(CALIBRATION / 'search.jsonl', settings),
             'wall_minutes': float(wall.group(1)),
             'sweep': calibrate.read_sweep(CALIBRATION / 'sweep-flow_gain.jsonl')}
+
+
+def _calibration_runs(jobs):
+    # E1-E3 on `paper_lab` and E1/E3 at the sweep's flow gain 0.5 (seconds): the valve openings
+    # and first impacts the calibration section quotes, which the sweep's log does not hold.
+    from hydro_force_control.study import calibrate
+    settings = calibrate.Settings()
+    return {'paper_lab': calibrate.run_candidate(settings, {}, ('E1', 'E2', 'E3'), jobs=jobs),
+            'flow_gain_0p5': calibrate.run_candidate(settings, {'flow_gain': 0.5},
+                                                     ('E1', 'E3'), jobs=jobs)}
 
 
 @dataclass(frozen=True)
@@ -115,6 +134,8 @@ STUDIES = {
     'tune': Study('tune --deadtime 0.03 / 0.1 / 0.3 / 0.6', _tune),
     'calibration': Study('experiments calibrate --minutes 40 (+ --sweep flow_gain=...): '
                          'its committed log in docs/experiments/calibration/', _calibration),
+    'calibration_runs': Study('experiments calibrate --sweep flow_gain=0.3,0.5 (E1-E3 only)',
+                              _calibration_runs),
 }
 
 
@@ -1473,3 +1494,77 @@ def _fc_s5_td_prior(result):
 @figure('fc_s5_soft_peak', 'first_contact')
 def _fc_s5_soft_peak(result):
     return _g2([m['peak_ratio'] for _, m in _fc_prior(result, ('stiffness', 0.25))])
+
+
+# ---------------------------------------------------------------- calibration: valve openings
+def _run(runs, exp_id, label):
+    return next(r for r in runs[exp_id] if r.label == label)
+
+
+def _openings(run):
+    # |u| after the first contact (u is the spool opening as a share of the full stroke)
+    tr = run.trace
+    on = tr.in_contact & tr.active
+    return 100 * np.abs(tr.u_applied[np.argmax(on):]) if on.any() else np.zeros(1)
+
+
+@figure('cal_openings', 'calibration_runs')
+def _cal_openings(r):
+    runs = r['paper_lab']
+    e2 = _openings(_run(runs, 'E2', 'Td=0.3 Bx=5e4')).max()
+    stab = [_openings(_run(runs, 'E3', lab)) for lab in ('Td=0.3', 'Td=0.6', 'Td=1.2')]
+    e1 = max(_openings(run).max() for run in runs['E1'])
+    return (f"the 5e4 steps open the valve up to {e2:.1f} %, the stabilizer's pulses up to "
+            f'{max(x.max() for x in stab):.1f} % (at `v_P`, `v_N`) with 90 % of the samples '
+            f"below {max(np.percentile(x, 90) for x in stab):.2f} %, and E1's steps "
+            f'{e1:.1f} %')
+
+
+@figure('cal_plant_g0p5', 'calibration_runs')
+def _cal_plant_g0p5(r):
+    def first(runs):
+        return _run(runs, 'E3', 'Td=0.3').metrics['first_overshoot_pct']
+    lo, hi = first(r['paper_lab']), first(r['flow_gain_0p5'])
+    steel = _run(r['flow_gain_0p5'], 'E1', 'steel').metrics
+    ring = (f"{steel['contact_losses']} contact loss{'es' if steel['contact_losses'] != 1 else ''}"
+            f", settling {num(steel['settling_time_max'], '{:.2f} s')}")
+    return (f"multiplies E3's first-impact overshoot by {hi / lo:.1f} ({hi:.0f} % against "
+            f'{lo:.0f} % at 0.3 s) and makes E1 on steel ring ({ring})')
+
+
+@figure('cal_sweep_e1_converges', 'calibration')
+def _cal_sweep_e1_converges(r):
+    ok = [x['value'] for x in r['sweep']
+          if _sweep_claim(x, 'E1(a)')[0] and _sweep_claim(x, 'E1(b)')[0]]
+    return span(ok, '{:g}')
+
+
+@figure('cal_sweep_e5b_0p5', 'calibration')
+def _cal_sweep_e5b_0p5(r):
+    def gain(value):
+        x = next(y for y in r['sweep'] if y['value'] == value)
+        return re.search(r'gain >= ([0-9.]+)', _sweep_claim(x, 'E5(b)')[1]).group(1)
+    return f'{gain(0.5)} against {gain(0.3)}'
+
+
+# ---------------------------------------------------------------- tune: docs/paper-notes.md
+@figure('tune_finding4', 'tune')
+def _tune_finding4(r):
+    table = r['table']
+    row = table[1e4]
+    eig = sorted(row['eigenvalues'], key=lambda z: (z.imag == 0, z.real))
+    pair = next(z for z in eig if z.imag > 0)
+    reals = sorted((z.real for z in eig if z.imag == 0), key=abs, reverse=True)
+    b_xs = ', '.join(f'{b:.0e}'.replace('e+0', 'e') for b in table)
+    return (f"`Delta_3 = {sci(row['cond'])}` for `B_x = 1e4`, with eigenvalues "
+            f'{pair.real:.1f} +- {pair.imag:.1f}j, '
+            + ' and '.join(f'{x:.4g}' for x in reals)
+            + '; the continuous delay margins at the low crossover are '
+            + _and(f"{x['delay_margin']:.4f}" for x in table.values())
+            + ' s, and the largest stable delays of the sampled loop '
+            + _and(str(x['d_max']) for x in table.values()) + f' samples, for `B_x = {b_xs}`')
+
+
+@figure('tune_dm_low_1e4', 'tune')
+def _tune_dm_low_1e4(r):
+    return f"{r['table'][1e4]['delay_margin']:.2g}"
