@@ -339,6 +339,11 @@ E5A = '(a) controller 13, no deadtime'
 E5B = '(b) stabilizer, Td=0.6'
 
 
+def _losses(n):
+    """Return ``'1 contact loss'`` or ``'N contact losses'``."""
+    return f"{n} contact loss{'' if n == 1 else 'es'}"
+
+
 @figure('scorecard_held', 'experiments')
 def _scorecard_held(r):
     held = sum(c.holds for c in r.claim_list)
@@ -379,7 +384,7 @@ def _e2(r, label):
 @figure('headline_e2_0p3', 'experiments')
 def _headline_e2_0p3(r):
     a, b, c = (_e2(r, f'Td=0.3 Bx={x}') for x in ('1e4', '5e4', '1e5'))
-    return (f"1e4: {a['contact_losses']} contact losses; 5e4 settles in "
+    return (f"1e4: {_losses(a['contact_losses'])}; 5e4 settles in "
             f"{num(b['settling_time_max'], '{:.2f} s')}, {b['overshoot_max_pct']:.0f} % "
             f"overshoot; 1e5 in {num(c['settling_time_max'], '{:.2f} s')}")
 
@@ -389,7 +394,7 @@ def _headline_e2_0p6(r):
     parts = []
     for x in ('1e4', '5e4', '1e5'):
         m = _e2(r, f'Td=0.6 Bx={x}')
-        parts.append(f"{x}: {m['contact_losses']} contact losses, settles "
+        parts.append(f"{x}: {_losses(m['contact_losses'])}, settles "
                      f"{num(m['settling_time_max'], 'in {:.2f} s')}, oscillation "
                      f"{m['oscillation_max']:.0f} N")
     return '; '.join(parts)
@@ -406,7 +411,7 @@ def _headline_e3_0p3(r):
 def _headline_e3_long(r):
     m = {lab: r.metrics('E3', lab) for lab in ('Td=0.6', 'Td=1.2')}
     flips = {lab: _sc()._mean(s.flips for s in r.runs.big_steps('E3', lab)) for lab in m}
-    return (f"{sum(x['contact_losses'] for x in m.values())} contact losses; steady RMS max "
+    return (f"{_losses(sum(x['contact_losses'] for x in m.values()))}; steady RMS max "
             f"{m['Td=0.6']['steady_rms_max']:.0f} N (0.6) and "
             f"{m['Td=1.2']['steady_rms_max']:.0f} N (1.2); band crossings per 500 N step "
             f"{flips['Td=0.6']:.1f} (0.6) and {flips['Td=1.2']:.1f} (1.2)")
@@ -420,7 +425,7 @@ def _headline_e4(r):
     best = min(errors, key=errors.get)
     bias = [sc._low_plateau_bias(r.runs, 0.3, e) for e in (0.3, 0.4, 0.5, 0.6)]
     zero = r.metrics('E4', sc._e4_label(0.3, 0.0))
-    return (f"T^_d = 0: {zero['contact_losses']} contact losses, swing "
+    return (f"T^_d = 0: {_losses(zero['contact_losses'])}, swing "
             f"{sc._swing(r.runs, 'E4', sc._e4_label(0.3, 0.0)):.0f} N; best at {best:g} s; "
             f'bias at 15-17 s {bias[0]:.0f} N (0.3) to {bias[-1]:.0f} N (0.6)')
 
@@ -433,7 +438,7 @@ def _headline_e5(r):
     return (f"(a) gain {span([c['gain'] for c in a], '{:.2f}')}, phase >= "
             f"{min(c['phase_deg'] for c in a):.0f} deg; (b) gain "
             f"{_chirp_at(r, E5B, 0.125)['gain']:.2f} -> {last['gain']:.2f}, phase "
-            f"{last['phase_deg']:.0f} deg at 0.4 Hz, {b['contact_losses']} contact losses")
+            f"{last['phase_deg']:.0f} deg at 0.4 Hz, {_losses(b['contact_losses'])}")
 
 
 @figure('e3_first_overshoot_0p3', 'experiments')
@@ -906,7 +911,7 @@ def _fc_prior_medians(result):
 @figure('fc_prior_losses', 'first_contact')
 def _fc_prior_losses(result):
     n = sum(m['contact_losses'] for prior in _PRIORS for _, m in _fc_prior(result, prior))
-    return 'nothing loses contact' if n == 0 else f'{n} contact losses'
+    return 'nothing loses contact' if n == 0 else _losses(n)
 
 
 @figure('fc_soft_peak', 'first_contact')
@@ -1381,7 +1386,7 @@ def _fc_s5_peaks(result):
     peaks = [span([m['peak_ratio'] for m in runs.values()], '{:.2f}')
              for runs in (rec, ref, guard)]
     return (f'{peaks[0]} `f_d` in all {len(rec)} cases (eq. (36): {peaks[1]}, {at:.2g} at 1.2 s '
-            'on rubber) with ' + ('no contact loss' if losses == 0 else f'{losses} contact losses')
+            'on rubber) with ' + ('no contact loss' if losses == 0 else _losses(losses))
             + f'; the guard alone at {peaks[2]}')
 
 
@@ -1441,7 +1446,7 @@ def _fc_s5_priors(result):
         parts.append(f'{median(times):.2g} / {max(times):.2g} s from {name}')
     n = sum(m['contact_losses'] for prior in _PRIORS for _, m in _fc_prior(result, prior))
     return (', '.join(parts[:-1]) + f' and {parts[-1]}; '
-            + ('no run loses contact' if n == 0 else f'{n} contact losses'))
+            + ('no run loses contact' if n == 0 else _losses(n)))
 
 
 @figure('fc_s5_cost', 'first_contact')
