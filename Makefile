@@ -13,7 +13,7 @@ ROS_ENV = ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 	AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
 	PYTHONDONTWRITEBYTECODE=1 MPLBACKEND=Agg
 
-.PHONY: all venv test test-fast bench experiments bringup docs readme-params faults constraints clean
+.PHONY: all venv test test-fast bench experiments bringup docs docs-check readme-params faults constraints clean
 
 all: test
 
@@ -31,7 +31,7 @@ test: venv
 	@$(ROS_ENV) $(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
 	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
-FAST := not ros and not slow and not linter and not flake8 and not pep257
+FAST := not ros and not slow and not docs and not linter and not flake8 and not pep257
 # The edit-test loop: everything but the DDS, slow-simulation and linter tests (seconds).
 test-fast: venv
 	@$(ROS_ENV) $(PY) -m pytest -q -m "$(FAST)" $(PYTEST_ARGS)
@@ -59,14 +59,19 @@ bringup: venv
 	@$(ROS_ENV) $(VENV)/bin/bringup --scenario config/scenarios/E3.yaml --run 'Td=0.3'; \
 	rc=$$?; $(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
-# Rewrite the generated sections of the README and docs/: the parameter and topic tables from the
-# code's declarations, and every documented figure (<!-- fig:NAME -->...<!-- /fig -->, registry
-# hydro_force_control/study/figures.py) from the studies that produce it: E0-E5 on paper_lab and
-# ideal, the comparison, the first-contact study, the identification goals and tune. It runs
-# every study once: about 6 min on two idle cores (12 min measured on a loaded machine).
-# `make readme-params` (= docs --tables) rewrites the tables only, in seconds.
+# Rewrite every generated value and block of the README and docs/ (<!-- gen KEY -->...<!-- /gen -->,
+# hydro_force_control/study/markers.py): run every study once (E0-E5 on paper_lab and ideal,
+# compare, first-contact, the identification goals, tune, the calibration reruns; about 6 min on
+# two idle cores), write docs/results/<study>.json, and rewrite the text from those files, the
+# code's declarations and bench/results.json. `make readme-params` (= docs --tables) rewrites the
+# text from the committed files alone, in seconds; `docs --check` lists what is stale.
 docs: venv
 	@$(PY) -m hydro_force_control.tools.docs
+
+# The committed docs/results/*.json against a fresh run of every study (each runs once).
+docs-check: venv
+	@$(PY) -m hydro_force_control.tools.docs --check && \
+	MPLBACKEND=Agg $(PY) -m pytest -q -m docs test/docs $(PYTEST_ARGS)
 
 readme-params: venv
 	@$(PY) -m hydro_force_control.tools.docs --tables

@@ -95,22 +95,21 @@ def _figures():
     return result.stdout.strip()
 
 
-def render(results, figures=''):
-    """Return the campaign table (markdown) of ``{nodeid: outcome}``."""
-    lines = ['| Category | Cases tried | Tests | Held | Not held |', '|---|---|---|---|---|']
+def rows(results):
+    """Return the campaign table's rows (category, tried, tests, held, not held) of ``{nodeid: outcome}``."""
+    out = []
     for category, tried, _ in CAMPAIGN:
         mine = {n: o for n, o in results.items() if (case_of(n) or ('',))[0] == category}
         held = sum(o == 'passed' for o in mine.values())
         bad = sorted(n.split('::', 1)[-1] for n, o in mine.items() if o != 'passed')
-        lines.append(f'| {category} | {tried} | {len(mine)} | {held} | '
-                     f'{", ".join(bad) if bad else "-"} |')
-    text = '\n'.join(lines)
-    if figures:
-        text += ('\n\nMeasured by `.venv/bin/python -m bench faults` in the same run (real '
-                 "node processes; figures vary with the machine's load):\n\n```output\n"
-                 + figures
-                 + '\n```')
-    return text
+        out.append([category, tried, str(len(mine)), str(held), ', '.join(bad) if bad else '-'])
+    return out
+
+
+def render(results):
+    """Return the campaign table (markdown) of ``{nodeid: outcome}``."""
+    from hydro_force_control.text import markdown_table
+    return markdown_table(('Category', 'Cases tried', 'Tests', 'Held', 'Not held'), rows(results))
 
 
 def main():
@@ -120,12 +119,15 @@ def main():
         rc = _run_tests(report)
         results = json.loads(report.read_text()) if report.exists() else {}
     figures = _figures() if '--no-bench' not in sys.argv else ''
-    doc = ROOT / 'docs' / 'safety.md'
-    text = doc.read_text()
-    a, b = '<!-- campaign:start -->', '<!-- campaign:end -->'
-    text = text[:text.index(a) + len(a)] + '\n' + render(results, figures) + '\n' + \
-        text[text.index(b):]
-    doc.write_text(text)
+    # docs/safety.md shows this file (`make docs`, run by `make faults`, rewrites it).
+    results_file = ROOT / 'docs' / 'results' / 'faults.json'
+    results_file.write_text(json.dumps({
+        'study': 'faults', 'command': 'make faults',
+        'values': {'cases': {'value': rows(results), 'unit': '',
+                             'what': 'per category: name, cases tried, tests, held, not held'},
+                   'bench': {'value': figures, 'unit': '',
+                             'what': 'the output of python -m bench faults in the same run'}}},
+        indent=1, sort_keys=True) + '\n')
     print(render(results))
     return 0 if rc == 0 else 1
 

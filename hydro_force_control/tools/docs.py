@@ -1,21 +1,32 @@
 """
-Regenerate the generated sections of the README and docs/ and every documented figure.
+Regenerate every generated value and block of README.md and docs/*.md: the only writer of them.
 
-``python -m hydro_force_control.tools.docs`` (``make docs``) rewrites every block between a
-``<!-- NAME:start -->`` and ``<!-- NAME:end -->`` marker pair listed in :data:`SECTIONS` (the
-parameter and topic tables, from the code's declarations, in a second) and then every figure
-between ``<!-- fig:NAME -->`` and ``<!-- /fig -->`` in README.md and docs/*.md from the studies
-that produce it (``study.figures``: the experiments on both presets, the comparison, the
-first-contact study, the identification goals and ``tune``; about 6 minutes on two idle cores;
-the calibration search's figures are read from its committed log).
-``--tables`` does the tables only; ``--check`` only reports (exit 1) which ones differ.
+``python -m hydro_force_control.tools.docs`` (``make docs``) runs every study of
+``study.results.STUDIES`` once (E0-E5 on ``paper_lab`` and ``ideal``, the comparison, the
+first-contact study, the identification goals, ``tune``, the calibration's reruns; about 6 min
+on two idle cores), writes each one's named results to ``docs/results/<study>.json``, and
+rewrites every marker (``study.markers``) from those files, the code's declarations (parameter
+and topic tables) and ``bench/results.json`` (benchmark tables).
+
+``--study NAME`` (repeatable) recomputes those studies only; ``--tables`` runs no study and
+rewrites the text from the committed files (seconds); ``--check`` runs no study, writes nothing
+and lists every marker whose text differs from what the committed files give (exit 1).
+Whether the committed results are still what the studies compute is ``make docs-check``.
 """
 
 import argparse
 from pathlib import Path
 import sys
 
+from hydro_force_control.study import markers, results
+
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def doc_files(root=None):
+    """Return README.md and the markdown pages directly under docs/ (relative paths)."""
+    root = Path(ROOT if root is None else root)
+    return ['README.md'] + sorted(f'docs/{p.name}' for p in (root / 'docs').glob('*.md'))
 
 
 def _parameters():
@@ -39,100 +50,168 @@ def _benchmarks(name):
     return render
 
 
-#: (file relative to the repository, marker name, renderer)
-SECTIONS = (
-    ('README.md', 'params', _parameters),
-    ('docs/ros.md', 'topics', _topics),
-    ('README.md', 'bench', _benchmarks('bench')),
-    ('docs/ros.md', 'bench-ros', _benchmarks('bench-ros')),
-    ('docs/ros.md', 'bench-lockstep', _benchmarks('bench-lockstep')),
-    ('docs/bags.md', 'bench-bag', _benchmarks('bench-bag')),
-)
+def _campaign():
+    # The fault campaign's last run (`make faults` writes docs/results/faults.json).
+    from hydro_force_control.text import markdown_table
+    values = results.load('faults', ROOT)
+    text = markdown_table(('Category', 'Cases tried', 'Tests', 'Held', 'Not held'),
+                          values['cases'])
+    if values['bench']:
+        text += ('\n\nMeasured by `.venv/bin/python -m bench faults` in the same run (real '
+                 "node processes; figures vary with the machine's load):\n\n```output\n"
+                 + values['bench'] + '\n```')
+    return text
 
 
-def section(text, name):
-    """Return the block of ``text`` between the ``name`` markers (stripped)."""
-    a, b = f'<!-- {name}:start -->', f'<!-- {name}:end -->'
-    return text[text.index(a) + len(a):text.index(b)].strip()
-
-
-def replace_section(text, name, body):
-    """Return ``text`` with the block between the ``name`` markers replaced by ``body``."""
-    a, b = f'<!-- {name}:start -->', f'<!-- {name}:end -->'
-    return text[:text.index(a) + len(a)] + '\n' + body.strip() + '\n' + text[text.index(b):]
-
-
-def tables(check):
-    """Rewrite (or only list, ``check``) the :data:`SECTIONS`; return the stale ones."""
-    stale = []
-    for rel, name, render in SECTIONS:
-        path = ROOT / rel
-        text = path.read_text()
-        body = render()
-        if section(text, name) != body.strip():
-            stale.append(f'{rel} ({name})')
-            if not check:
-                path.write_text(replace_section(text, name, body))
-    return stale
-
-
-# ---------------------------------------------------------------- FIGURES (study.figures)
-def figures(check, jobs, values=None):
+def blocks():
     """
-    Recompute every registered figure (or use ``values``); rewrite or only list the stale ones.
+    Return ``{block name: render()}`` of every block a marker may name.
 
-    Returns ``(stale, errors)``: ``file (fig:NAME: old -> new)`` strings and the problems that
-    stop the run (malformed markers, markers of no registered figure, figures in no text).
+    The code's tables (``params``, ``topics``), the benchmark tables, the fault campaign's
+    table (``campaign``, from ``docs/results/faults.json``, written by ``make faults``) and the blocks each study
+    module declares in ``DOC_BLOCKS = {name: (study, render(values))}``, rendered from that
+    study's committed ``{key: value}``.
     """
-    from hydro_force_control.study import figures as fig
-    errors = []
-    for rel in fig.doc_files(ROOT):
-        errors += [f'{rel}: {e}' for e in fig.marker_errors((ROOT / rel).read_text())]
-    used = fig.used_names(ROOT)
-    errors += [f'{", ".join(files)}: fig:{name} is no registered figure'
-               for name, files in used.items() if name not in fig.FIGURES]
-    errors += [f'figure {name} appears in no text' for name in fig.FIGURES if name not in used]
-    if errors:
-        return [], errors
-    if values is None:
-        values = fig.compute(jobs=jobs, progress=lambda study: print(
-            f'docs: running {fig.STUDIES[study].command} ...', file=sys.stderr, flush=True))
-    stale = [f'{rel} (fig:{name}: {old!r} -> {new!r})'
-             for rel, name, old, new in fig.differences(values, ROOT)]
-    if not check:
-        for rel in fig.doc_files(ROOT):
-            path = ROOT / rel
-            text = path.read_text()
-            new = fig.rewrite(text, values)
-            if new != text:
-                path.write_text(new)
-    return stale, []
-# ---------------------------------------------------------------- end of FIGURES
+    import importlib
+    out = {'params': _parameters, 'topics': _topics, 'campaign': _campaign}
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from bench.results import TABLES
+    out.update({name: _benchmarks(name) for name in TABLES})
+    for module in sorted({s.module for s in results.STUDIES.values()}):
+        declared = getattr(importlib.import_module(module), 'DOC_BLOCKS', {})
+        for name, (study, render) in declared.items():
+            if name in out:
+                raise ValueError(f'block {name!r} is declared twice')
+            out[name] = _study_block(study, render)
+    return out
+
+
+def _study_block(study, render):
+    def block():
+        return render(results.load(study, ROOT))
+    return block
+
+
+class Texts:
+    """Resolves markers against the committed files, loading each study's JSON once."""
+
+    def __init__(self):
+        """Start with nothing loaded."""
+        self.values, self.blocks = {}, blocks()
+
+    def value(self, study, name):
+        """Return committed value ``name`` of ``study``; raise ``ValueError`` when unknown."""
+        if study not in results.STUDIES:
+            raise ValueError(f'{study!r} is no study ({", ".join(results.STUDIES)})')
+        if study not in self.values:
+            self.values[study] = results.load(study, ROOT)
+        if name not in self.values[study]:
+            raise ValueError(f'docs/results/{study}.json has no value {name!r}')
+        return self.values[study][name]
+
+    def __call__(self, marker):
+        """Return the text marker ``marker`` must hold."""
+        if marker.is_block:
+            if marker.key not in self.blocks:
+                raise ValueError(f'{marker.key!r} is no block ({", ".join(sorted(self.blocks))})')
+            return self.blocks[marker.key]()
+        return markers.format_value(self.value(marker.study, marker.name), marker.spec)
+
+
+def text_problems(root=None):
+    """Return ``(stale, errors)`` of every doc file: marker texts that differ, bad markers."""
+    texts = Texts()
+    stale, errors = [], []
+    for rel in doc_files(root):
+        text = (Path(ROOT if root is None else root) / rel).read_text()
+        errors += [f'{rel}: {e}' for e in markers.errors(text)]
+        for m in markers.parse(text):
+            try:
+                want = texts(m)
+            except ValueError as e:
+                errors.append(f'{rel}:{m.line}: {m.key}: {e}')
+                continue
+            if (want.strip('\n') if m.is_block else want) != m.text.strip('\n'):
+                stale.append(f'{rel}:{m.line} ({m.key}: {_short(m.text)} -> {_short(want)})')
+    return stale, errors
+
+
+def _short(text, n=60):
+    text = ' '.join(text.split())
+    return repr(text if len(text) <= n else text[:n - 3] + '...')
+
+
+def rewrite_texts(root=None):
+    """
+    Rewrite every doc file's markers from the committed files; return the files changed.
+
+    A marker that names no known value or block keeps its text; :func:`text_problems` names it.
+    """
+    texts, changed = Texts(), []
+
+    def resolve(marker):
+        # A marker that cannot be resolved keeps its text (text_problems() reports it).
+        try:
+            return texts(marker)
+        except ValueError:
+            return marker.text
+
+    for rel in doc_files(root):
+        path = Path(ROOT if root is None else root) / rel
+        old = path.read_text()
+        new = markers.rewrite(old, resolve)
+        if new != old:
+            path.write_text(new)
+            changed.append(rel)
+    return changed
+
+
+def compute(names, jobs):
+    """Run the studies ``names`` and write their ``docs/results/<study>.json``."""
+    for name in names:
+        print(f'docs: running {results.STUDIES[name].command} ...', file=sys.stderr, flush=True)
+        data = results.fresh_data(name, jobs)
+        path = results.path_of(name, ROOT)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(results.dumps(data))
 
 
 def main(argv=None):
-    """Rewrite (or ``--check``) the generated sections and figures; return an exit code."""
+    """Recompute (or ``--check``) the results and the generated text; return an exit code."""
     parser = argparse.ArgumentParser(prog='docs', description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--check', action='store_true', help='report differences, write nothing')
+    parser.add_argument('--check', action='store_true',
+                        help='run no study, write nothing: list the stale markers (exit 1)')
     parser.add_argument('--tables', action='store_true',
-                        help='only the parameter and topic tables (fast; no figures)')
+                        help='run no study: rewrite the text from the committed files')
+    parser.add_argument('--study', action='append', choices=sorted(results.STUDIES),
+                        help='recompute only this study (repeatable)')
     parser.add_argument('--jobs', type=int, default=2,
                         help='worker processes of the studies (default: 2)')
     args = parser.parse_args(argv)
     if args.jobs < 1:
         print(f'docs: error: --jobs must be >= 1, got {args.jobs}', file=sys.stderr)
         return 2
-    stale = tables(args.check)
-    if not args.tables:
-        more, errors = figures(args.check, args.jobs)
-        if errors:
-            for line in errors:
-                print(f'docs: error: {line}', file=sys.stderr)
-            return 2
-        stale += more
-    if stale:
-        print(('out of date: ' if args.check else 'rewrote: ') + '\n  '.join([''] + stale))
-    return 1 if stale and args.check else 0
+    if args.check and (args.tables or args.study):
+        print('docs: error: --check runs nothing; it takes no --tables or --study',
+              file=sys.stderr)
+        return 2
+    if not (args.check or args.tables):
+        compute(args.study or list(results.STUDIES), args.jobs)
+    stale, errors = text_problems()
+    for line in errors:
+        print(f'docs: error: {line}', file=sys.stderr)
+    if errors and args.check:
+        return 2
+    if args.check:
+        if stale:
+            print('out of date (run `make docs`, or `make docs-check` to see whether the '
+                  'committed results are current):\n  ' + '\n  '.join(stale))
+        return 1 if stale else 0
+    changed = rewrite_texts()
+    if changed:
+        print('rewrote: ' + ', '.join(changed))
+    return 2 if errors else 0
 
 
 if __name__ == '__main__':
