@@ -2,7 +2,8 @@
 Run every benchmark module ``bench/bench_*.py`` (``make bench``); each prints its figures.
 
 Benchmarks measure and print; they do not assert, so a noisy machine cannot make them flake.
-``python -m bench core plant`` runs only the named modules. Each module's heading carries the
+``python -m bench core plant`` runs only the named modules (``suite``, the test lanes'
+wall time, runs only when named). Each module's heading carries the
 load average when it starts (the machine may be shared), and every figure line its floor,
 ratio, goal and load (:mod:`bench.report`). The figures of each module that ran replace its
 section of ``bench/results.json`` (:mod:`bench.results`; the others are kept), from which
@@ -17,11 +18,16 @@ import sys
 from bench import report, results
 
 
+#: Benchmarks a bare ``python -m bench`` skips (name them to run them): ``suite`` runs the
+#: whole test suite several times.
+ON_REQUEST = ('suite',)
+
+
 def main(argv=None):
     """Run each selected benchmark module (its main function); record its figures."""
     argv = sys.argv[1:] if argv is None else argv
     names = sorted(p.stem[len('bench_'):] for p in Path(__file__).parent.glob('bench_*.py'))
-    selected = argv or names
+    selected = argv or [n for n in names if n not in ON_REQUEST]
     for name in selected:
         if name not in names:
             print(f'bench: unknown benchmark {name!r}; choose from {", ".join(names)}',

@@ -122,6 +122,7 @@ TABLES = {
                        'ros.lockstep_events_async', 'ros.lockstep_events',
                        'ros.lockstep_single_process', 'bringup.rss_lockstep',
                        'bringup.rss_real_time'),
+    'bench-suite': ('suite.test_fast', 'suite.test', 'suite.test_loaded', 'suite.docs_check'),
     'bench-bag': ('bag.record_*', 'bag.record_sim_time', 'bag.play_memory', 'bag.decode',
                   'bag.replay_state', 'bag.replay_sensors'),
 }

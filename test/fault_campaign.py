@@ -96,7 +96,7 @@ def _figures():
 
 
 def rows(results):
-    """Return the campaign table's rows (category, tried, tests, held, not held) of ``{nodeid: outcome}``."""
+    """Return the campaign table's rows of ``{nodeid: outcome}``: category, tried, tests, held."""
     out = []
     for category, tried, _ in CAMPAIGN:
         mine = {n: o for n, o in results.items() if (case_of(n) or ('',))[0] == category}

@@ -85,8 +85,10 @@ STUDIES = {
 
 def clean(value):
     """
-    Return ``value`` as JSON data: floats to :data:`DIGITS` significant digits, NaN and
-    infinities as None, numpy scalars and arrays as Python numbers and lists, tuples as lists.
+    Return ``value`` as JSON data.
+
+    Floats to :data:`DIGITS` significant digits, NaN and infinities as None, numpy scalars and
+    arrays as Python numbers and lists, tuples as lists.
     """
     if isinstance(value, Value):
         raise TypeError('clean() takes the value of a Value, not the Value')

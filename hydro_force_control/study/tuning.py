@@ -34,7 +34,8 @@ def doc_run(jobs=1):
     rig = analysis.PAPER_RIG
     plant = {k: rig[k] for k in ('M', 'B', 'M_x', 'K_r', 'W_0')}
     return {'plant': plant,
-            'recommend': {td: analysis.recommend(td, PHASE_MARGIN_DEG, **plant) for td in DEADTIMES},
+            'recommend': {td: analysis.recommend(td, PHASE_MARGIN_DEG, **plant)
+                          for td in DEADTIMES},
             'table': {b_x: {'cond': analysis.stability_condition(B_x=b_x, **plant),
                             'eigenvalues': analysis.eigenvalues(B_x=b_x, **plant),
                             'delay_margin': analysis.delay_margin(B_x=b_x, **plant),

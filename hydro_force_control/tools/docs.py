@@ -68,12 +68,13 @@ def blocks():
     Return ``{block name: render()}`` of every block a marker may name.
 
     The code's tables (``params``, ``topics``), the benchmark tables, the fault campaign's
-    table (``campaign``, from ``docs/results/faults.json``, written by ``make faults``) and the blocks each study
-    module declares in ``DOC_BLOCKS = {name: (study, render(values))}``, rendered from that
-    study's committed ``{key: value}``.
+    table (``campaign``, from ``docs/results/faults.json``, written by ``make faults``) and
+    the blocks each study module declares in ``DOC_BLOCKS = {name: (study, render(values))}``,
+    rendered from that study's committed ``{key: value}``.
     """
     import importlib
     out = {'params': _parameters, 'topics': _topics, 'campaign': _campaign}
+    # bench/ is the source checkout's, beside this package.
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
     from bench.results import TABLES

@@ -86,20 +86,23 @@ def test_a_bad_format_is_an_error_not_a_guess(value, words, message):
 def test_errors_name_each_kind_of_bad_marker():
     text = ('a <!-- gen s.x .0f -->1<!-- /gen --> b <!-- /gen --> c <!-- gen s.y .0f --> 2'
             '<!-- /gen --> d <!-- fig:old -->3<!-- /fig --> <!-- gen tbl -->x<!-- /gen -->'
-            ' <!-- gen s.z bogus words -->4<!-- /gen -->')
+            ' <!-- gen s.z .0f .1f -->4<!-- /gen --> <!-- gen s.w %%q -->5<!-- /gen -->')
     found = '\n'.join(markers.errors(text))
     assert 'without an opening marker' in found
     assert 'starts or ends with a space' in found
     assert 'old syntax' in found
     assert 'own line' in found
     assert 'two formats' in found
+    assert "format '%%q' is neither" in found
     assert markers.errors('x <!-- gen s.x .0f -->1<!-- /gen --> y') == []
 
 
 def test_rewrite_replaces_values_and_blocks_and_keeps_the_rest():
     text = 'v <!-- gen s.a .1f -->old<!-- /gen --> w\n<!-- gen tbl -->\nold\n<!-- /gen -->\nz'
-    new = markers.rewrite(text, lambda m: 'T' if m.is_block else markers.format_value(2.25,
-                                                                                     m.spec))
+
+    def resolve(m):
+        return 'T' if m.is_block else markers.format_value(2.25, m.spec)
+    new = markers.rewrite(text, resolve)
     assert new == 'v <!-- gen s.a .1f -->2.2<!-- /gen --> w\n<!-- gen tbl -->\nT\n<!-- /gen -->\nz'
 
 
