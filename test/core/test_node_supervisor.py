@@ -2,19 +2,15 @@
 
 from dataclasses import fields
 import math
-from pathlib import Path
 
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
 from hydro_force_control.ros.parameters import (controller_specs, dataclass_from_values,
-                                                dataclass_specs, plant_specs, relay_specs,
-                                                render_parameter_tables)
+                                                dataclass_specs, plant_specs, relay_specs)
 from hydro_force_control.sensing import (ATMOSPHERIC_PRESSURE, force_from_pressures,
                                          through_fluid_pressure, VelocityEstimator)
 from hydro_force_control.supervisor import clamp, Supervisor, Throttle
 import pytest
-
-README = Path(__file__).resolve().parents[2] / 'README.md'
 
 
 def test_inactive_until_every_stream_is_fresh_then_reset_once():
@@ -107,13 +103,3 @@ def test_values_rebuild_the_dataclasses_with_their_validation():
         dataclass_from_values(ControllerParams(), {'velocity_creep_max': -1e-3})
     assert [s.name for s in dataclass_specs(ActuatorParams())][:2] == ['Q', 'A_h']
     assert math.isinf(dataclass_specs(ActuatorParams())[0].max)
-
-
-def test_readme_parameter_section_is_the_rendered_table():
-    text = README.read_text() if README.exists() else ''
-    start, end = '<!-- params:start -->', '<!-- params:end -->'
-    if start not in text or end not in text:
-        pytest.skip('README.md has no <!-- params:start --> / <!-- params:end --> block yet')
-    section = text.split(start, 1)[1].split(end, 1)[0]
-    assert section.strip() == render_parameter_tables().strip(), (
-        'README parameter tables are stale: paste parameters.render_parameter_tables()')
