@@ -1,670 +1,397 @@
 """
-Calibration search: the plant's uncertain physical parameters against the paper's claims.
+The calibration study: the named results docs/calibration.md and docs/plant.md quote.
 
-A candidate is a set of values for the dimensions of a :data:`SPACE` (plant fields, some per
-environment), applied on top of a base preset to every run of the experiment files; it is scored
-with :mod:`hydro_force_control.study.scorecard` (claims held first, then the sum of the margins).
-The controller is never touched: it keeps the paper's model (Table 1) in every candidate.
+One result (:func:`doc_run`) of three parts:
 
-The search is deterministic and resumable. Generation 0 is the base preset itself and the
-:data:`SEEDS` (starting points argued from the physics, each a few values on top of the base);
-generation 1 a Latin-hypercube sample of the space; every later generation perturbs the best
-candidates of the generations before it (a few dimensions at a time, with a shrinking step).
-Each candidate's record goes to a JSON-lines log as soon as it is done, and a restart with the
-same log re-derives every generation from the records and evaluates only what is missing, so an
-interrupted or budget-limited search continues where it stopped and gives the same candidates
-as an uninterrupted one. Experiments are run in stages (cheap ones first); a candidate that already
-fails more claims than the best of the earlier generations plus ``slack`` is not run further
-(its remaining claims count as failing), which is what makes a budget of minutes useful.
+- the committed search of ``experiments calibrate --minutes 40``
+  (``docs/experiments/calibration/search.jsonl``, and the wall time its report states), read
+  back with the search's own reader;
+- the committed sweep ``experiments calibrate --sweep flow_gain=0.15,...,0.8``
+  (``sweep-flow_gain.jsonl``);
+- :data:`RERUNS`: the runs of E1-E3 whose traces the section quotes (valve openings, first
+  impacts) and no log holds, on ``paper_lab`` and at the flow gain :data:`ALTERNATIVE_FLOW_GAIN`
+  (seconds).
 
-``python -m hydro_force_control.tools.experiments calibrate --minutes 30 --out DIR`` runs it on
-up to two worker processes and writes ``DIR/calibration.md``: the space with the reason for each
-range, the budget spent, the best candidates and the trade-off between claims. ``--sweep
-NAME=V1,V2,...`` scores the base preset along one parameter instead (every claim, no pruning):
-the direct evidence of which claims pull a parameter which way.
+Rerunning the search (40 min) is the command's job, not the docs': ``make docs-check`` checks
+that these readers and the reruns still give the committed ``docs/results/calibration.json``.
+:func:`search_summary` and :func:`sweep_summary` are also what ``experiments calibrate`` writes
+as ``results.json`` beside its reports (``tools.calibrate``).
 """
 
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
-import json
 import math
 from pathlib import Path
-import sys
-import time
-from typing import Tuple
+import re
 
-from hydro_force_control.sim.plant import PlantParams, PRESETS
-from hydro_force_control.study.experiments import (experiment_path, load_experiment,
-                                                   run_experiment)
-from hydro_force_control.study.scorecard import CLAIMS, score
+from hydro_force_control.study.calibrate_report import best_records, read_sweep, tradeoffs
+from hydro_force_control.study.calibrate_search import (base_values, candidate_runs, read_log,
+                                                        Settings)
+from hydro_force_control.study.experiments import Experiment, run_experiment
+from hydro_force_control.study.results import ROOT, Value
 from hydro_force_control.text import markdown_table
 import numpy as np
 
-LOG_VERSION = 1
+#: The committed output of the search and of the flow-gain sweep.
+CALIBRATION = ROOT / 'docs' / 'experiments' / 'calibration'
+SEARCH_LOG, SEARCH_REPORT, SWEEP_LOG = 'search.jsonl', 'calibration.md', 'sweep-flow_gain.jsonl'
+#: The alternative the docs weigh against ``paper_lab``'s 0.3 (a value of the sweep).
+ALTERNATIVE_FLOW_GAIN = 0.5
+#: experiment -> the runs of it the docs quote, on ``paper_lab`` and at the alternative gain.
+RERUNS = {'paper_lab': {'E1': ('rubber', 'steel'), 'E2': ('Td=0.3 Bx=5e4',),
+                        'E3': ('Td=0.3', 'Td=0.6', 'Td=1.2')},
+          'flow_gain_0p5': {'E1': ('steel',), 'E3': ('Td=0.3',)}}
+_PLANTS = {'paper_lab': {}, 'flow_gain_0p5': {'flow_gain': ALTERNATIVE_FLOW_GAIN}}
+#: The share of the samples the openings' percentile leaves below it (%).
+OPENING_PERCENTILE = 90.0
+#: A dimension of the best candidate further than this (relative) from the base counts as
+#: changed; the docs name those.
+CHANGED = 0.1
+#: The changed dimensions the docs quote: name -> (key, factor to the unit, unit).
+QUOTED = {'flow_gain': ('flow_gain', 1.0, ''),
+          'friction_smoothing_velocity': ('pre_sliding_velocity', 1e3, 'mm/s'),
+          'rubber.environment_damping': ('rubber_damping', 1.0, 'N s/m')}
 
 
-@dataclass(frozen=True)
-class Dimension:
+# ---------------------------------------------------------------- reading the committed output
+def read_search(directory=CALIBRATION, settings=None):
     """
-    One searched parameter: a ``PlantParams`` field, or ``'<environment>.<field>'``.
+    Return ``{'settings', 'records', 'wall_time'}`` of the committed search in ``directory``.
 
-    ``lo`` .. ``hi`` is the physically justified range (``reason`` says why), searched on a
-    logarithmic scale when ``log`` is true.
+    The log holds each candidate's worker time, not the run's wall time: that comes from the
+    report's header (``..., 40.8 min of wall time in this run.``); ``ValueError`` in one line
+    when the log or that header is missing.
     """
-
-    name: str
-    lo: float
-    hi: float
-    log: bool
-    reason: str
-
-    def value(self, x):
-        """Return the value at the normalised coordinate ``x`` in [0, 1]."""
-        x = min(1.0, max(0.0, float(x)))
-        if self.log:
-            return float(math.exp(math.log(self.lo) + x * (math.log(self.hi) - math.log(self.lo))))
-        return float(self.lo + x * (self.hi - self.lo))
-
-    def coordinate(self, value):
-        """Return the normalised coordinate of ``value`` (clipped into the range)."""
-        value = min(self.hi, max(self.lo, float(value)))
-        if self.log:
-            return (math.log(value) - math.log(self.lo)) / (math.log(self.hi) - math.log(self.lo))
-        return (value - self.lo) / (self.hi - self.lo)
+    directory = Path(directory)
+    settings = Settings() if settings is None else settings
+    log, report = directory / SEARCH_LOG, directory / SEARCH_REPORT
+    if not log.exists():
+        raise ValueError(f'{log}: missing (written by `experiments calibrate`)')
+    records = read_log(log, settings)
+    try:
+        wall = re.search(r'([0-9.]+) min of wall time', report.read_text())
+    except FileNotFoundError:
+        raise ValueError(f'{report}: missing (written by `experiments calibrate`)') from None
+    if wall is None:
+        raise ValueError(f'{report}: no "N min of wall time" in its header')
+    return {'settings': settings, 'records': records, 'wall_time': 60.0 * float(wall.group(1))}
 
 
-# The uncertain physics of the rig (32/18 mm cylinder, 2 MPa constant-flow supply, pilot-operated
-# proportional valve, rubber block / steel plate), each range with its physical reason.
-SPACE = (
-    Dimension('flow_gain', 0.2, 1.0, False,
-              'delivered / nominal flow at the smallest openings: notched metering edges, '
-              'overlap compensated by the amplifier and spool leakage make the first percent of '
-              'stroke meter less than the full-area law; 1 is the data-sheet law'),
-    Dimension('flow_gain_knee', 0.002, 1.0, True,
-              'end of the metering-notch region: the main land edge of a notched spool opens '
-              'after a few tenths of a percent to a few percent of stroke (1: a gain that '
-              'ramps over the whole stroke)'),
-    Dimension('flow_gain_at_knee', 0.2, 1.0, False,
-              'delivered / nominal flow once the land edge is open (then linear to the '
-              'data-sheet area at full stroke)'),
-    Dimension('spool_dead_zone', 0.0, 0.004, False,
-              "residual overlap left by the amplifier's dead-band compensation (a few tenths "
-              'of a percent)'),
-    Dimension('spool_natural_frequency', 10.0, 40.0, False,
-              'small-signal bandwidth of a pilot-operated proportional valve (-90 deg at '
-              '10-40 Hz in catalogues)'),
-    Dimension('transport_delay', 0.005, 0.025, False,
-              'PC output, amplifier and pilot-stage latency; with the spool lag it must keep the '
-              "paper's ~0.03 s from command to motion (E0)"),
-    Dimension('coulomb_friction', 20.0, 150.0, False,
-              'seal friction of a 32 mm cylinder at up to 2 MPa'),
-    Dimension('friction_smoothing_velocity', 5e-4, 1e-2, True,
-              'velocity scale of the pre-sliding regime of the seals (elastic seal lip and '
-              'lubricating film below a few mm/s)'),
-    Dimension('viscosity', 100.0, 1000.0, False, 'viscous friction of seals and guides'),
-    Dimension('air_fraction', 1e-3, 3e-2, True,
-              'undissolved air in a laboratory circuit (0.1 % bled well, a few % poorly)'),
-    Dimension('hose_bulk_modulus', 2e8, 1.5e9, True,
-              'wall and hose compliance lumped over the chamber volume (flexible hoses hold a '
-              'good part of the 1e-4 m^3 dead volumes)'),
-    Dimension('rubber.environment_stiffness', 4e5, 6e5, False,
-              "static stiffness of the rubber block around the paper's 5e5 N/m estimate"),
-    Dimension('rubber.environment_damping', 200.0, 3000.0, True,
-              'Shore A50 rubber, loss factor 0.1-0.3 at 1-10 Hz: B = eta K / omega'),
-    Dimension('rubber.environment_relaxation_stiffness', 1.0, 5e5, True,
-              'rubber is stiffer at 1-10 Hz than statically (up to ~2x for a filled A50 '
-              'compound): the extra stiffness relaxes away (Maxwell branch)'),
-    Dimension('rubber.environment_relaxation_time', 0.02, 2.0, True,
-              'relaxation time of that branch (rubber relaxes over tenths of a second to '
-              'seconds)'),
-    Dimension('steel.environment_stiffness', 8e5, 1.25e6, False,
-              'effective stiffness of plate, fixture and frame, around 1e6 N/m from the '
-              "paper's 0.5 mm position change"),
-    Dimension('steel.environment_damping', 100.0, 2000.0, True,
-              'structural damping of plate, fixture and frame'),
-    Dimension('pressure_sensor_time_constant', 0.0, 0.005, False,
-              'pressure transducer and its amplifier / anti-alias filter (0-5 ms)'),
-)
-
-# Starting points (generation 0, with the base preset), each argued from the physics.
-SEEDS = (
-    # A uniform flow deficit of 0.6 with smoother pre-sliding friction: the stabilizer's pulses
-    # then deliver most of what its energy window counts.
-    (('flow_gain', 0.6), ('flow_gain_at_knee', 0.6), ('friction_smoothing_velocity', 0.005)),
-    # Notched spool (0.35 near null, 0.85 past 0.8 % of stroke), softer lines, viscoelastic
-    # rubber: low small-signal gain for B_x = 5e4, full pulses for the stabilizer, E1 ringing.
-    (('flow_gain', 0.35), ('flow_gain_knee', 0.008), ('flow_gain_at_knee', 0.85),
-     ('friction_smoothing_velocity', 0.005), ('air_fraction', 0.01),
-     ('hose_bulk_modulus', 5e8), ('rubber.environment_relaxation_stiffness', 3e5),
-     ('rubber.environment_relaxation_time', 0.1)),
-    # The same with softer lines still (W ~ 1e6 N/m, so the steel loop is as soft as rubber's).
-    (('flow_gain', 0.35), ('flow_gain_knee', 0.012), ('flow_gain_at_knee', 0.8),
-     ('friction_smoothing_velocity', 0.005), ('air_fraction', 0.015),
-     ('hose_bulk_modulus', 3e8), ('rubber.environment_relaxation_stiffness', 3e5),
-     ('rubber.environment_relaxation_time', 0.1)),
-    # The base with a viscoelastic rubber only.
-    (('rubber.environment_relaxation_stiffness', 3e5),
-     ('rubber.environment_relaxation_time', 0.1)),
-)
-
-# --quick: two dimensions, the cheapest experiments (a few seconds; exercised by the tests).
-QUICK_SPACE = tuple(d for d in SPACE if d.name in ('flow_gain', 'friction_smoothing_velocity'))
-STAGES = (('E0', 'E1'), ('E2', 'E3'), ('E4',), ('E5',))
-QUICK_STAGES = (('E0', 'E1'),)
-
-
-@dataclass(frozen=True)
-class Settings:
-    """What to search: the space, the base preset, the stages, the generation sizes and seed."""
-
-    space: Tuple[Dimension, ...] = SPACE
-    base: str = 'paper_lab'
-    stages: Tuple[Tuple[str, ...], ...] = STAGES
-    seed: int = 1
-    first_generation: int = 8       # Latin-hypercube samples (generation 1)
-    parents: int = 4                # best candidates perturbed in each later generation
-    children: int = 3               # perturbations of each parent
-    step: float = 0.1               # perturbation std in normalised coordinates ...
-    step_decay: float = 0.85        # ... times this per generation ...
-    min_step: float = 0.03          # ... but at least this
-    slack: int = 1                  # stop a candidate failing > best + slack claims
-    seeds: Tuple[Tuple[Tuple[str, float], ...], ...] = SEEDS   # extra starting points (gen 0)
-
-    def header(self):
-        """Return the log header: everything that determines the candidates."""
-        return {'kind': 'header', 'version': LOG_VERSION, 'base': self.base, 'seed': self.seed,
-                'space': [[d.name, d.lo, d.hi, d.log] for d in self.space],
-                'stages': [list(s) for s in self.stages],
-                'first_generation': self.first_generation, 'parents': self.parents,
-                'children': self.children, 'step': self.step, 'step_decay': self.step_decay,
-                'min_step': self.min_step, 'slack': self.slack,
-                'seeds': [dict(seed) for seed in self.seeds]}
-
-
-QUICK = Settings(space=QUICK_SPACE, stages=QUICK_STAGES, seeds=(), first_generation=2, parents=1,
-                 children=1)
-
-
-# ---------------------------------------------------------------- candidates
-def split(values):
-    """Return ``(common, per_environment)`` plant overrides of a candidate's values."""
-    common, per_env = {}, {}
-    for name, value in values.items():
-        if '.' in name:
-            env, field = name.split('.', 1)
-            per_env.setdefault(env, {})[field] = value
-        else:
-            common[name] = value
-    return common, per_env
-
-
-def base_values(settings):
-    """Return the base preset's own values of the searched dimensions."""
+def rerun(jobs=2):
+    """Run :data:`RERUNS`; return ``{plant: {experiment: {label: RunResult}}}``."""
+    settings = Settings()
+    runs = [(plant, exp_id, label, scenario)
+            for plant, experiments in RERUNS.items()
+            for exp_id, labels in experiments.items()
+            for label, scenario in candidate_runs(settings, _PLANTS[plant], exp_id, labels)]
+    # One pool for all of them (the runs are independent and deterministic).
+    done = run_experiment(Experiment('calibration', '', '', tuple(
+        (f'{plant} {exp_id} {label}', scenario) for plant, exp_id, label, scenario in runs)),
+        jobs=jobs)
     out = {}
+    for (plant, exp_id, label, _), result in zip(runs, done):
+        out.setdefault(plant, {}).setdefault(exp_id, {})[label] = result
+    return out
+
+
+def doc_run(jobs=2, directory=CALIBRATION):
+    """Return the committed search and sweep in ``directory`` and the :data:`RERUNS`."""
+    return {'search': read_search(directory), 'sweep': read_sweep(Path(directory) / SWEEP_LOG),
+            'runs': rerun(jobs)}
+
+
+# ---------------------------------------------------------------- the search
+def _held(record):
+    return [i for i, v in record['claims'].items() if v[0]]
+
+
+def _failed(record):
+    return [i for i, v in record['claims'].items() if not v[0]]
+
+
+def search_summary(settings, records, wall_time):
+    """
+    Return the named results of a search's ``records`` (``{key: Value}``).
+
+    ``wall_time`` (s) is the search's wall time; ``ValueError`` when the log has no base
+    candidate or no complete one.
+    """
+    complete = [r for r in records if r['complete']]
+    gen0 = sorted((r for r in records if r['generation'] == 0), key=lambda r: r['index'])
+    if not complete or not gen0 or gen0[0]['index'] != 0:
+        raise ValueError('the search log has no complete candidate or no base candidate yet')
+    base, best = gen0[0], best_records(records, 1)[0]
+    worker = sum(r['wall_time'] for r in records)
+    out = {
+        'search_candidates': Value(len(records), '', 'candidates evaluated'),
+        'search_complete': Value(len(complete), '', 'candidates run on every experiment'),
+        'search_stopped_early': Value(len(records) - len(complete), '',
+                                      'candidates stopped early (failing too many claims)'),
+        'search_wall_time': Value(wall_time / 60.0, 'min', 'wall time of the search'),
+        'search_worker_time': Value(worker / 60.0, 'min', 'worker time of all candidates'),
+        'search_claims_total': Value(base['total'], '', 'claims a candidate is scored on'),
+        'search_base_held': Value(base['held'], '', 'claims the base preset holds'),
+        'search_base_fails': Value(_failed(base), '', 'claims the base preset fails'),
+        'search_base_failed': Value(len(_failed(base)), '', 'how many claims it fails'),
+        'search_best_held': Value(best['held'], '', 'claims the best candidate holds'),
+        'search_best_fails': Value(_failed(best), '', 'claims the best candidate fails'),
+        'search_best_gains': Value([i for i in _held(best) if i in _failed(base)], '',
+                                   'claims the best holds and the base fails'),
+        'search_best_losses': Value([i for i in _failed(best) if i in _held(base)], '',
+                                    'claims the best fails and the base holds'),
+        'search_best_values': Value(best['values'], 'SI',
+                                    "the best candidate's values (each in its field's unit)"),
+        'search_never_held': Value([c for c, share, _, _ in tradeoffs(records) if share == 0.0],
+                                   '', 'claims no complete candidate holds'),
+    }
+    base_of = base_values(settings)
+    changed, rest = [], 0.0
     for d in settings.space:
-        env, field = d.name.split('.', 1) if '.' in d.name else ('rubber', d.name)
-        out[d.name] = float(getattr(PlantParams.preset(settings.base, environment=env), field))
+        # relative to the base value (to the range's top where the base is 0: an off branch)
+        change = abs(best['values'][d.name] - base_of[d.name]) / (abs(base_of[d.name]) or d.hi)
+        if change > CHANGED:
+            changed.append(d.name)
+        else:
+            rest = max(rest, change)
+    out['search_best_changed'] = Value(changed, '', 'dimensions of the best candidate more '
+                                       f'than {CHANGED:.0%} from the base')
+    out['search_best_rest_change'] = Value(100.0 * rest, '%', 'largest relative change of the '
+                                           "best candidate's other dimensions")
+    for name, (key, factor, unit) in QUOTED.items():
+        if name in base_of:
+            out[f'search_best_{key}'] = Value(best['values'][name] * factor, unit,
+                                              f'{name} of the best candidate')
+            out[f'search_base_{key}'] = Value(base_of[name] * factor, unit,
+                                              f'{name} of the base preset')
+    # The argued starting points (generation 0 after the base): those of the valve's
+    # characteristic, and the viscoelastic rubber alone.
+    seeds = list(zip(settings.seeds, gen0[1:]))
+    rubber = [r for seed, r in seeds if all(k.startswith('rubber.') for k, _ in seed)]
+    out['search_valve_seeds_held'] = Value(
+        [r['held'] for seed, r in seeds if any(k.startswith('flow_gain') for k, _ in seed)],
+        '', 'claims held by the seeds that change the flow characteristic')
+    out['search_rubber_seed_held'] = Value(rubber[0]['held'] if len(rubber) == 1 else None, '',
+                                           'claims held by the viscoelastic-rubber seed')
+    out['search_rubber_seed_fails'] = Value(_failed(rubber[0]) if len(rubber) == 1 else None,
+                                            '', 'claims the viscoelastic-rubber seed fails')
     return out
 
 
-def plant_for(settings, values, environment):
+# ---------------------------------------------------------------- the sweep
+def _reading(record, claim, pattern):
+    """Return the match of ``pattern`` in ``claim``'s reading; ``ValueError`` in one line."""
+    measured = record['claims'][claim][2]
+    m = re.search(pattern, measured)
+    if m is None:
+        raise ValueError(f"sweep {record['name']} = {record['value']:g}: {claim} reads "
+                         f'{measured!r}, not {pattern!r}')
+    return m
+
+
+def _seconds(text):
+    return None if text == 'never' else float(text)
+
+
+#: Plant fields that are ratios (unit ''); the others are in their SI unit.
+RATIOS = ('flow_gain', 'flow_gain_knee', 'flow_gain_at_knee', 'spool_dead_zone', 'air_fraction')
+
+
+def sweep_summary(records):
     """
-    Return the ``PlantParams`` of a candidate on ``environment``.
+    Return the named results of a sweep's ``records`` (``{key: Value}``).
 
-    A searched Coulomb level carries the Stribeck peak with it (no hump, as in the presets).
+    The per-value readings of the claims that pull the flow gain (E1, E2(c), E4(b), E5(b))
+    are parsed from the scorecard's text where the sweep scored them.
     """
-    common, per_env = split(values)
-    if 'coulomb_friction' in common and 'stribeck_friction' not in common:
-        common['stribeck_friction'] = common['coulomb_friction']
-    return PlantParams.preset(settings.base, environment=environment,
-                              **{**common, **per_env.get(environment, {})})
+    names = {r['name'] for r in records}
+    if len(names) != 1:
+        raise ValueError(f'a sweep is of one parameter, got {sorted(names)}')
+    name = names.pop()
+    unit = '' if name in RATIOS else 'SI'
+    values = [r['value'] for r in records]
+    held = [r['held'] for r in records]
+    most = values[held.index(max(held))]
+    claims = set(records[0]['claims'])
 
+    def holding(claim):
+        return [r['value'] for r in records if r['claims'][claim][0]]
 
-def _values(settings, coords):
-    return {d.name: d.value(x) for d, x in zip(settings.space, coords)}
-
-
-def _coords(settings, values):
-    return [d.coordinate(values[d.name]) for d in settings.space]
-
-
-def latin_hypercube(n, dims, rng):
-    """Return an ``n x dims`` Latin-hypercube sample of the unit cube."""
-    u = (rng.permuted(np.tile(np.arange(n), (dims, 1)), axis=1).T + rng.random((n, dims))) / n
-    return u
-
-
-def generation(settings, g, records):
-    """
-    Return the candidates (value dicts) of generation ``g``.
-
-    Later generations depend only on the records of earlier generations (and the seed), so the
-    search is reproducible from its log.
-    """
-    if g == 0:
-        base = base_values(settings)
-        return [base] + [{**base, **dict(seed)} for seed in settings.seeds]
-    rng = np.random.default_rng([settings.seed, g])
-    dims = len(settings.space)
-    if g == 1:
-        return [_values(settings, row)
-                for row in latin_hypercube(settings.first_generation, dims, rng)]
-    earlier = [r for r in records if r['generation'] < g]
-    parents = sorted(earlier, key=rank_key, reverse=True)[:settings.parents]
-    sigma = max(settings.min_step, settings.step * settings.step_decay ** (g - 2))
-    out = []
-    for parent in parents:
-        x0 = np.array(_coords(settings, parent['values']))
-        for _ in range(settings.children):
-            x = x0.copy()
-            k = int(rng.integers(1, min(4, dims) + 1))
-            for i in rng.choice(dims, size=k, replace=False):
-                x[i] = min(1.0, max(0.0, x[i] + rng.normal(0.0, sigma)))
-            out.append(_values(settings, x))
+    out = {'sweep_parameter': Value(name, '', 'the swept plant field'),
+           'sweep_values': Value(values, unit, "its values (in the field's unit)"),
+           'sweep_held': Value(held, '', 'claims held at each value'),
+           'sweep_claims_total': Value(records[0]['total'], '', 'claims scored'),
+           'sweep_fails': Value([_failed(r) for r in records], '', 'claims failed at each value'),
+           'sweep_most_held_value': Value(most, unit, 'the (first) value holding the most')}
+    if 'E2(c)' in claims:
+        e2c = [_reading(r, 'E2(c)', r'settles in (never|[0-9.]+)(?: s)?, overshoot ([0-9]+) %')
+               for r in records]
+        out['sweep_e2c_settling'] = Value([_seconds(m.group(1)) for m in e2c], 's',
+                                          'E2(c): settling of B_x = 5e4 at T_d = 0.3 s')
+        out['sweep_e2c_overshoot'] = Value([float(m.group(2)) for m in e2c], '%',
+                                           'E2(c): its overshoot')
+        out['sweep_e2c_last_holding'] = Value(max(holding('E2(c)'), default=None), unit,
+                                              'the largest value at which E2(c) holds')
+    if 'E5(b)' in claims:
+        out['sweep_e5b_gain'] = Value(
+            [float(_reading(r, 'E5(b)', r'gain >= ([0-9.]+)').group(1)) for r in records], '',
+            'E5(b): smallest gain up to 0.2 Hz')
+        out['sweep_e5b_first_holding'] = Value(next(iter(holding('E5(b)')), None), unit,
+                                               'the smallest value at which E5(b) holds')
+    if 'E4(b)' in claims:
+        out['sweep_e4b_best_estimate'] = Value(
+            [float(_reading(r, 'E4(b)', r'best T\^_d = ([0-9.]+) s').group(1)) for r in records],
+            's', 'E4(b): the best T^_d for T_d = 0.6 s')
+        out['sweep_e4b_first_holding'] = Value(next(iter(holding('E4(b)')), None), unit,
+                                               'the smallest value at which E4(b) holds')
+    if {'E1(a)', 'E1(b)'} <= claims:
+        out['sweep_e1_converges'] = Value(
+            [v for v in holding('E1(a)') if v in holding('E1(b)')], unit,
+            'the values at which E1 converges on rubber (a) and steel (b)')
+    if 'E1(c)' in claims:
+        rubber = [[_seconds(x.strip()) for x in
+                   _reading(r, 'E1(c)', r'rubber ([^;]*?) s(?:;|$)').group(1).split(',')]
+                  for r in records]
+        out['sweep_e1c_rubber_settling'] = Value(rubber, 's',
+                                                 "E1(c): each rubber step's settling time")
+        finite = [max(x for x in times if x is not None) if any(x is not None for x in times)
+                  else None for times in rubber]
+        settled = [x for times in rubber for x in times if x is not None]
+        out['sweep_e1c_rubber_settling_fastest'] = Value(min(settled, default=None), 's',
+                                                         'fastest rubber step of the sweep')
+        out['sweep_e1c_rubber_settling_slowest'] = Value(max(settled, default=None), 's',
+                                                         'slowest rubber step of the sweep')
+        slowest = max(range(len(records)), key=lambda i: -1.0 if finite[i] is None
+                      else finite[i])
+        best = records[held.index(max(held))]
+        out['sweep_e1c_slowest_value'] = Value(values[slowest], unit,
+                                               'the value with the slowest rubber step')
+        out['sweep_e1c_slowest_lost'] = Value(
+            [i for i in _failed(records[slowest]) if i in _held(best)], '',
+            'claims failed there that the value holding the most holds')
     return out
 
 
-def rank_key(record):
-    """Return the ranking key of a record: claims held, then the sum of the margins."""
-    return (record['held'], record['margin'])
+def _sweep_at(values, value, key):
+    i = next((i for i, v in enumerate(values['sweep_values']) if math.isclose(v, value)), None)
+    if i is None:
+        raise ValueError(f'the sweep has no value {value:g}')
+    return values[key][i]
 
 
-def prune_limit(settings, g, records):
-    """Return the failure count above which a generation-``g`` candidate is not run on."""
-    earlier = [r for r in records if r['generation'] < g and r['complete']]
-    if not earlier:
-        return math.inf
-    return min(r['failed'] for r in earlier) + settings.slack
+# ---------------------------------------------------------------- the reruns
+def _openings(run):
+    # |u| after the first contact (u is the spool opening as a share of the full stroke), %
+    tr = run.trace
+    on = tr.in_contact & tr.active
+    return 100.0 * np.abs(tr.u_applied[np.argmax(on):]) if on.any() else np.zeros(1)
 
 
-# ---------------------------------------------------------------- evaluation
-_EXPERIMENTS = {}
+def runs_summary(runs):
+    """Return the named results of :func:`rerun`'s runs (``{key: Value}``)."""
+    lab = runs['paper_lab']
+    stab = [_openings(lab['E3'][t]) for t in ('Td=0.3', 'Td=0.6', 'Td=1.2')]
+    first = {k: r['E3']['Td=0.3'].metrics['first_overshoot_pct'] for k, r in runs.items()}
+    steel = {k: r['E1']['steel'].metrics for k, r in runs.items()}
+    g = f'flow gain {ALTERNATIVE_FLOW_GAIN:g}'
+    return {
+        'opening_percentile': Value(OPENING_PERCENTILE, '%', 'the percentile of the openings'),
+        'opening_e2_bx_5e4_max': Value(_openings(lab['E2']['Td=0.3 Bx=5e4']).max(), '%',
+                                       'largest valve opening of E2 B_x = 5e4 at 0.3 s'),
+        'opening_e3_max': Value(max(x.max() for x in stab), '%',
+                                "largest opening of the stabilizer's pulses (E3)"),
+        'opening_e3_percentile': Value(
+            max(np.percentile(x, OPENING_PERCENTILE) for x in stab), '%',
+            'that percentile of the E3 openings (the largest of 0.3, 0.6, 1.2 s)'),
+        'opening_e1_max': Value(max(_openings(r).max() for r in lab['E1'].values()), '%',
+                                "largest opening of E1's steps"),
+        'e3_first_overshoot_paper_lab': Value(first['paper_lab'], '%',
+                                              'E3 at 0.3 s: first-impact overshoot'),
+        'e3_first_overshoot_flow_gain_0p5': Value(first['flow_gain_0p5'], '%',
+                                                  f'the same at {g}'),
+        'e3_first_overshoot_ratio': Value(first['flow_gain_0p5'] / first['paper_lab'], '',
+                                          f'the overshoot at {g} over paper_lab'),
+        'e1_steel_contact_losses_paper_lab': Value(steel['paper_lab']['contact_losses'], '',
+                                                   'E1 on steel: contact losses'),
+        'e1_steel_contact_losses_flow_gain_0p5': Value(steel['flow_gain_0p5']['contact_losses'],
+                                                       '', f'the same at {g}'),
+        'e1_steel_settling_max_paper_lab': Value(steel['paper_lab']['settling_time_max'], 's',
+                                                 'E1 on steel: slowest settling'),
+        'e1_steel_settling_max_flow_gain_0p5': Value(
+            steel['flow_gain_0p5']['settling_time_max'], 's', f'the same at {g}'),
+    }
 
 
-def _experiment(exp_id):
-    if exp_id not in _EXPERIMENTS:
-        _EXPERIMENTS[exp_id] = load_experiment(experiment_path(exp_id))
-    return _EXPERIMENTS[exp_id]
-
-
-def run_candidate(settings, values, exp_ids, jobs=1):
-    """Run the experiments ``exp_ids`` on a candidate plant; return ``{id: [RunResult]}``."""
-    out = {}
-    for exp_id in exp_ids:
-        experiment = _experiment(exp_id)
-        runs = tuple((label, replace(s, plant=plant_for(settings, values,
-                                                        s.plant.environment)))
-                     for label, s in experiment.runs)
-        out[exp_id] = run_experiment(replace(experiment, runs=runs), jobs=jobs)
+def summary(result):
+    """Return the named results of :func:`doc_run` (``{key: Value}``)."""
+    search = result['search']
+    out = search_summary(search['settings'], search['records'], search['wall_time'])
+    out.update(sweep_summary(result['sweep']))
+    if out['sweep_parameter'].value != 'flow_gain':
+        raise ValueError(f"the sweep is of {out['sweep_parameter'].value}, not flow_gain")
+    values = {k: v.value for k, v in out.items()}
+    out['sweep_e5b_gain_paper_lab'] = Value(
+        _sweep_at(values, base_values(search['settings'])['flow_gain'], 'sweep_e5b_gain'), '',
+        "E5(b)'s gain up to 0.2 Hz at paper_lab's flow gain")
+    out['sweep_e5b_gain_flow_gain_0p5'] = Value(
+        _sweep_at(values, ALTERNATIVE_FLOW_GAIN, 'sweep_e5b_gain'), '',
+        f'the same at flow gain {ALTERNATIVE_FLOW_GAIN:g}')
+    out.update(runs_summary(result['runs']))
     return out
 
 
-def evaluate_candidate(settings, values, limit=math.inf):
-    """
-    Score a candidate stage by stage; return its record (a JSON-able dict, no traces).
+# ---------------------------------------------------------------- the sweep's table
+def _sweep_table(values):
+    gains, held, fails = values['sweep_values'], values['sweep_held'], values['sweep_fails']
+    n, most = len(gains), max(held)
+    best = held.index(most)
 
-    After each stage the claims of the experiments run so far are scored; when more than
-    ``limit`` fail, the later stages are skipped and their claims count as failing.
-    """
-    t0 = time.perf_counter()
-    results, claims, stages_run, error = {}, {}, 0, None
-    for stage in settings.stages:
-        try:
-            results.update(run_candidate(settings, values, stage))
-        except ValueError as exc:          # an invalid combination: every claim fails
-            error = str(exc)
-            break
-        stages_run += 1
-        claims = {r.claim.id: [r.holds, r.reading.margin, r.reading.measured]
-                  for r in score(results)}
-        if sum(1 for c in claims.values() if not c[0]) > limit:
-            break
-    stage_ids = {e for stage in settings.stages for e in stage}
-    wanted = [c.id for c in CLAIMS if set(c.experiments) <= stage_ids]
-    held = sum(1 for c in claims.values() if c[0])
-    margin = sum(claims[i][1] if i in claims else -1.0 for i in wanted)
-    return {'values': values, 'claims': claims, 'held': held, 'total': len(wanted),
-            'failed': len(wanted) - held, 'margin': margin,
-            'complete': stages_run == len(settings.stages), 'stages_run': stages_run,
-            'error': error, 'wall_time': time.perf_counter() - t0}
+    def holds(i, claim):
+        return claim not in fails[i]
 
+    def bold(text, yes):
+        return f'**{text}**' if yes else str(text)
 
-def _evaluate_job(job):
-    settings, values, limit = job
-    return evaluate_candidate(settings, values, limit)
+    # E2(c) spelled out where the most claims hold and where it first fails above that value
+    first_no = next((i for i in range(n) if gains[i] > gains[best] and not holds(i, 'E2(c)')),
+                    None)
 
+    def e2c(i):
+        settle, over = values['sweep_e2c_settling'][i], values['sweep_e2c_overshoot'][i]
+        settle_text = 'never' if settle is None else f'{settle:.2f}'
+        if holds(i, 'E2(c)'):
+            return f'yes ({settle_text} s, {over:.0f} %)' if held[i] == most else 'yes'
+        if i == first_no:
+            tail = 'never settles' if settle is None else f'settles in {settle_text} s'
+            return f'no ({over:.0f} %, {tail})'
+        return 'no'
 
-# ---------------------------------------------------------------- the log
-def read_log(path, settings):
-    """Return the records of a log written for ``settings`` (``[]`` if it does not exist)."""
-    path = Path(path)
-    if not path.exists():
-        return []
-    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    if not lines or lines[0].get('kind') != 'header':
-        raise ValueError(f'{path}: not a calibration log (no header line)')
-    if lines[0] != settings.header():
-        raise ValueError(f'{path}: written for a different search (space, base, seed or '
-                         'stages differ); use another --log')
-    return [r for r in lines[1:] if r.get('kind') == 'candidate']
+    def e1ab(i):
+        a, b = holds(i, 'E1(a)'), holds(i, 'E1(b)')
+        return 'yes' if a and b else ('no' if not (a or b) else
+                                      ('steel: no' if a else 'rubber: no'))
 
+    def e1c(i):
+        times = [x for x in values['sweep_e1c_rubber_settling'][i] if x is not None]
+        if not times:
+            return 'never'
+        lo, hi = f'{min(times):.2f}', f'{max(times):.2f}'
+        return f'{lo} s' if lo == hi else f'{lo}-{hi} s'
 
-def _append(path, record):
-    with open(path, 'a') as fh:
-        fh.write(json.dumps(record, sort_keys=True) + '\n')
-        fh.flush()
+    def yes(i, claim):
+        return 'yes' if holds(i, claim) else 'no'
 
-
-def search(settings, log_path, minutes=30.0, max_candidates=None, jobs=2, progress=None):
-    """
-    Run (or continue) the search until ``minutes`` of wall time or ``max_candidates`` in all.
-
-    Returns the list of records in the log. ``progress(record, best, elapsed)`` is called as
-    candidates finish.
-    """
-    log_path = Path(log_path)
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    records = read_log(log_path, settings)
-    if not log_path.exists() or not log_path.read_text().strip():
-        log_path.write_text(json.dumps(settings.header(), sort_keys=True) + '\n')
-    t0 = time.perf_counter()
-
-    def budget_left():
-        return time.perf_counter() - t0 <= 60.0 * minutes
-
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
-    try:
-        g = 0
-        while budget_left():
-            candidates = generation(settings, g, records)
-            done = {r['index'] for r in records if r['generation'] == g}
-            todo = [(j, v) for j, v in enumerate(candidates) if j not in done]
-            if max_candidates is not None:
-                todo = todo[:max(0, max_candidates - len(records))]
-            if not todo:
-                if len(done) < len(candidates):
-                    break                       # max_candidates reached
-                g += 1
-                continue
-            limit = prune_limit(settings, g, records)
-            work = [(settings, v, limit) for _, v in todo]
-            finished = 0
-            for (j, _), record in zip(todo, _run_jobs(pool, jobs, work, budget_left)):
-                record.update(kind='candidate', generation=g, index=j)
-                _append(log_path, record)
-                records.append(record)
-                finished += 1
-                if progress:
-                    progress(record, max(records, key=rank_key), time.perf_counter() - t0)
-            if finished < len(todo):
-                break                           # out of time: the log resumes here
-            g += 1
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-    return records
+    e5b = values['sweep_e5b_first_holding']
+    e4b = values['sweep_e4b_first_holding']
+    rows = [('claims held',) + tuple(bold(held[i], held[i] == most) for i in range(n)),
+            ('E2(c): B_x = 5e4 good at 0.3 s',) + tuple(e2c(i) for i in range(n)),
+            ('E5(b): gain up to 0.2 Hz (>= 0.8)',) + tuple(
+                bold(f"{values['sweep_e5b_gain'][i]:.2f}", gains[i] == e5b) for i in range(n)),
+            ('E4(b): best T^_d for T_d = 0.6 s',) + tuple(
+                bold(f"{values['sweep_e4b_best_estimate'][i]:g}", gains[i] == e4b)
+                for i in range(n)),
+            ('E4(e): over-estimate leaves a bias',) + tuple(yes(i, 'E4(e)') for i in range(n)),
+            ('E1(a)/(b): converges',) + tuple(e1ab(i) for i in range(n)),
+            ('E1(c): rubber settling (0.5-1.0 s)',) + tuple(e1c(i) for i in range(n))]
+    return markdown_table(('flow gain',) + tuple(f'{g:g}' for g in gains), rows)
 
 
-def _run_jobs(pool, jobs, work, budget_left):
-    # Results in order; at most ``jobs`` in flight, and nothing new once the budget is spent.
-    if pool is None:
-        for job in work:
-            if not budget_left():
-                return
-            yield _evaluate_job(job)
-        return
-    it = iter(work)
-    pending = [pool.submit(_evaluate_job, job) for job in (next(it, None) for _ in range(jobs))
-               if job is not None]
-    while pending:
-        result = pending.pop(0).result()
-        if budget_left():
-            job = next(it, None)
-            if job is not None:
-                pending.append(pool.submit(_evaluate_job, job))
-        yield result
-
-
-# ---------------------------------------------------------------- the report
-def _fmt_value(v):
-    return f'{v:.3g}'
-
-
-def best_records(records, n=5):
-    """Return the ``n`` best complete records (claims held, then margins)."""
-    return sorted((r for r in records if r['complete']), key=rank_key, reverse=True)[:n]
-
-
-def tradeoffs(records):
-    """
-    Return, for each claim the best candidate fails, the best candidate that holds it.
-
-    Rows ``(claim, share of complete candidates holding it, held by that candidate,
-    claims it gives up that the best holds)``; the last column is the trade-off.
-    """
-    complete = [r for r in records if r['complete']]
-    if not complete:
-        return []
-    best = max(complete, key=rank_key)
-    rows = []
-    for c in CLAIMS:
-        if c.id not in best['claims'] or best['claims'][c.id][0]:
-            continue
-        holding = [r for r in complete if r['claims'].get(c.id, [False])[0]]
-        share = len(holding) / len(complete)
-        if not holding:
-            rows.append((c.id, share, None, ()))
-            continue
-        other = max(holding, key=rank_key)
-        lost = tuple(i for i, v in best['claims'].items()
-                     if v[0] and not other['claims'].get(i, [False])[0])
-        rows.append((c.id, share, other, lost))
-    return rows
-
-
-def write_report(path, settings, records, wall_time=None):
-    """Write the calibration report (markdown) to ``path``."""
-    complete = [r for r in records if r['complete']]
-    cpu = sum(r['wall_time'] for r in records)
-    lines = ['# Plant calibration search', '',
-             f'Base preset `{settings.base}`; {len(records)} candidates evaluated '
-             f'({len(complete)} on every experiment, {len(records) - len(complete)} stopped '
-             f'early), {cpu / 60.0:.1f} min of worker time'
-             + (f', {wall_time / 60.0:.1f} min of wall time in this run' if wall_time else '')
-             + '.', '',
-             "The controller keeps the paper's model in every candidate; only the plant "
-             "changes. Ranking: claims held, then the sum of the claims' margins.", '',
-             '## The space', '',
-             markdown_table(('parameter', 'range', 'scale', 'why this range'),
-                            [(d.name, f'{d.lo:g} .. {d.hi:g}', 'log' if d.log else 'linear',
-                              d.reason) for d in settings.space]), '']
-    best = best_records(records)
-    if best:
-        names = [d.name for d in settings.space]
-        head = ['parameter', 'base'] + [f'#{i + 1}' for i in range(len(best))]
-        base = base_values(settings)
-        rows = [[n, _fmt_value(base[n])] + [_fmt_value(r['values'][n]) for r in best]
-                for n in names]
-        rows.append(['claims held', '-'] + [f"{r['held']}/{r['total']}" for r in best])
-        rows.append(['fails', '-'] + [', '.join(i for i, v in r['claims'].items() if not v[0])
-                                      or '-' for r in best])
-        lines += ['## The best candidates', '', markdown_table(head, rows), '']
-        reference = [r for r in records if r['generation'] == 0]
-        if reference:
-            ref = reference[0]
-            lines += [f"The base preset itself holds {ref['held']}/{ref['total']}.", '']
-    rows = tradeoffs(records)
-    if rows:
-        table = []
-        for claim, share, other, lost in rows:
-            if other is None:
-                table.append((claim, f'{share:.0%}', 'no candidate holds it', '-'))
-            else:
-                table.append((claim, f'{share:.0%}', f"{other['held']}/{other['total']}",
-                              ', '.join(lost) or '-'))
-        lines += ['## The trade-off between claims', '',
-                  'For each claim the best candidate fails: how many candidates hold it, and '
-                  'what the best of those gives up.', '',
-                  markdown_table(('claim', 'held by', 'best holding it', 'it gives up'), table),
-                  '']
-    Path(path).write_text('\n'.join(lines))
-
-
-# ---------------------------------------------------------------- one-dimensional sweeps
-def parse_assignment(text, settings):
-    """Return ``(name, [values])`` of ``NAME=v1,v2,...`` (a plant field or 'env.field')."""
-    name, sep, values = text.partition('=')
-    name = name.strip()
-    if not sep or not values.strip():
-        raise ValueError(f'expected NAME=VALUE[,VALUE...], got {text!r}')
-    env, field = name.split('.', 1) if '.' in name else ('rubber', name)
-    try:
-        current = getattr(PlantParams.preset(settings.base, environment=env), field)
-    except (AttributeError, ValueError):
-        raise ValueError(f'{name!r} is not a plant field (or environment.field)') from None
-    if not isinstance(current, float):
-        raise ValueError(f'{name!r} is not a numeric plant field')
-    try:
-        numbers = [float(v) for v in values.split(',')]
-    except ValueError:
-        raise ValueError(f'{name}: values must be numbers, got {values!r}') from None
-    return name, numbers
-
-
-def sweep(settings, name, values, fixed=None, jobs=2, progress=None):
-    """
-    Score the base preset (with ``fixed`` values) at each of ``values`` of ``name``.
-
-    Every candidate runs every stage (no pruning). Returns the records in order.
-    """
-    point = dict(fixed or {})
-    work = [(settings, {**point, name: v}, math.inf) for v in values]
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 and len(work) > 1 else None
-    try:
-        records = []
-        for value, record in zip(values, _run_jobs(pool, jobs, work, lambda: True)):
-            record.update(kind='sweep', name=name, value=value)
-            records.append(record)
-            if progress:
-                progress(record)
-        return records
-    finally:
-        if pool is not None:
-            pool.shutdown()
-
-
-def write_sweep(path, settings, name, records, fixed=None):
-    """Write the sweep table: per value the claims held and the readings that change."""
-    changing = [c.id for c in CLAIMS
-                if len({r['claims'].get(c.id, [None])[0] for r in records}) > 1]
-    head = [name, 'held', 'fails'] + changing
-    rows = []
-    for r in records:
-        fails = ', '.join(i for i, v in r['claims'].items() if not v[0]) or '-'
-        cells = [_fmt_value(r['value']), f"{r['held']}/{r['total']}", fails]
-        for c in changing:
-            holds, _, measured = r['claims'][c]
-            cells.append(f"{'yes' if holds else '**no**'}: {measured}")
-        rows.append(cells)
-    fixed_text = ', '.join(f'{k} = {_fmt_value(v)}' for k, v in (fixed or {}).items())
-    lines = [f'# Sweep of `{name}` on `{settings.base}`', '',
-             f'Every other value as in the preset{"; " + fixed_text if fixed_text else ""}. '
-             'Columns after "fails": the claims whose verdict changes along the sweep.', '',
-             markdown_table(head, rows), '']
-    Path(path).write_text('\n'.join(lines))
-
-
-def read_sweep(path):
-    """Return the records of a sweep's JSON-lines file (``sweep-NAME.jsonl``), in order."""
-    path = Path(path)
-    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    if not records or any(r.get('kind') != 'sweep' for r in records):
-        raise ValueError(f'{path}: not a sweep log (a record of another kind, or none)')
-    return records
-
-
-def main(argv=None):
-    """``experiments calibrate``: run or continue a search; return 0, or 2 on bad input."""
-    import argparse
-    parser = argparse.ArgumentParser(
-        prog='experiments calibrate',
-        description="Search the plant's uncertain parameters against the paper's claims.")
-    parser.add_argument('--out', default='out/calibration', help='output directory')
-    parser.add_argument('--log', default=None,
-                        help='JSON-lines log to write and resume from (default OUT/search.jsonl)')
-    parser.add_argument('--minutes', type=float, default=30.0,
-                        help='wall-time budget of this run (default 30)')
-    parser.add_argument('--candidates', type=int, default=None,
-                        help='stop when the log holds this many candidates')
-    parser.add_argument('--jobs', type=int, default=2, help='worker processes (default 2)')
-    parser.add_argument('--seed', type=int, default=1, help='seed of the search (default 1)')
-    parser.add_argument('--base', default='paper_lab',
-                        help=f"preset the candidates start from ({', '.join(PRESETS)})")
-    parser.add_argument('--quick', action='store_true',
-                        help='two dimensions, E0 and E1 only, four candidates (seconds)')
-    parser.add_argument('--sweep', default=None, metavar='NAME=V1,V2,...',
-                        help='instead of searching, score the base at each value of one plant '
-                             'field (or environment.field); writes OUT/sweep-NAME.md')
-    parser.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
-                        help='with --sweep: hold another field at VALUE (repeatable)')
-    args = parser.parse_args(argv)
-    try:
-        if args.jobs < 1:
-            raise ValueError(f'--jobs must be >= 1, got {args.jobs}')
-        if not args.minutes > 0.0:
-            raise ValueError(f'--minutes must be > 0, got {args.minutes}')
-        if args.base not in PRESETS:
-            raise ValueError(f'--base must be one of {tuple(PRESETS)}, got {args.base!r}')
-        settings = replace(QUICK if args.quick else Settings(), base=args.base, seed=args.seed)
-        if args.sweep is not None:
-            name, values = parse_assignment(args.sweep, settings)
-            fixed = {}
-            for text in args.set:
-                key, numbers = parse_assignment(text, settings)
-                if len(numbers) != 1:
-                    raise ValueError(f'--set takes one value, got {text!r}')
-                fixed[key] = numbers[0]
-        elif args.set:
-            raise ValueError('--set needs --sweep')
-        max_candidates = args.candidates if args.candidates is not None else (
-            4 if args.quick else None)
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        log = Path(args.log) if args.log else out / 'search.jsonl'
-        if args.sweep is None:
-            read_log(log, settings)
-    except (ValueError, OSError) as exc:
-        print(f'experiments calibrate: error: {exc}', file=sys.stderr)
-        return 2
-    if args.sweep is not None:
-        def sweep_progress(record):
-            fails = ', '.join(i for i, v in record['claims'].items() if not v[0]) or '-'
-            print(f"[{name} = {_fmt_value(record['value'])}] {record['held']}/{record['total']} "
-                  f"held in {record['wall_time']:.1f} s; fails {fails}", file=sys.stderr,
-                  flush=True)
-        records = sweep(settings, name, values, fixed, jobs=args.jobs, progress=sweep_progress)
-        path = out / f"sweep-{name.replace('.', '-')}.md"
-        write_sweep(path, settings, name, records, fixed)
-        with open(out / f"sweep-{name.replace('.', '-')}.jsonl", 'w') as fh:
-            for r in records:
-                fh.write(json.dumps(r, sort_keys=True) + '\n')
-        print(f'wrote {path}')
-        return 0
-
-    def progress(record, best, elapsed):
-        fails = ', '.join(i for i, v in record['claims'].items() if not v[0]) or '-'
-        print(f"[gen {record['generation']} #{record['index']}] {record['held']}/"
-              f"{record['total']} held{'' if record['complete'] else ' (stopped early)'} in "
-              f"{record['wall_time']:.1f} s; fails {fails}; best {best['held']}/"
-              f"{best['total']}; {elapsed / 60.0:.1f}/{args.minutes:g} min",
-              file=sys.stderr, flush=True)
-    t0 = time.perf_counter()
-    records = search(settings, log, minutes=args.minutes, max_candidates=max_candidates,
-                     jobs=args.jobs, progress=progress)
-    report = out / 'calibration.md'
-    write_report(report, settings, records, time.perf_counter() - t0)
-    best = best_records(records, 1)
-    summary = (f"best {best[0]['held']}/{best[0]['total']} claims" if best
-               else 'no complete candidate yet')
-    print(f'{len(records)} candidates in {log}; {summary}; wrote {report}')
-    return 0
+#: The blocks of the docs rendered from this study's results (``tools.docs``).
+DOC_BLOCKS = {'calibration-sweep-table': ('calibration', _sweep_table)}

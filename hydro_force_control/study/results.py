@@ -78,8 +78,8 @@ STUDIES = {
     'first_contact': Study('experiments first-contact', _S + 'first_contact'),
     'identify': Study('experiments identify-goals --plants 20 --seed 0', _S + 'identify'),
     'tune': Study('tune --deadtime 0.03 / 0.1 / 0.3 / 0.6', _S + 'tuning'),
-    'calibration': Study('experiments calibrate: its committed log and sweeps in '
-                         'docs/experiments/calibration/, and E1-E3 rerun', _S + 'calibrate'),
+    'calibration': Study('experiments calibrate --minutes 40 and --sweep flow_gain=0.15,...,0.8 '
+                         '(the committed logs), and 8 runs of E1-E3 rerun', _S + 'calibrate'),
 }
 
 

@@ -16,7 +16,7 @@ import sys
 import time
 
 from hydro_force_control.sim.plant import PRESETS
-from hydro_force_control.study import calibrate, compare, first_contact
+from hydro_force_control.study import compare, first_contact
 from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
                                                    load_experiment, metrics_table, plot_experiment,
                                                    run_experiment, with_plant_preset, write_report)
@@ -32,7 +32,8 @@ def main(argv=None):
     if argv[:1] == ['first-contact']:
         return first_contact.main(argv[1:])
     if argv[:1] == ['calibrate']:
-        return calibrate.main(argv[1:])
+        from hydro_force_control.tools.calibrate import main as calibrate_main
+        return calibrate_main(argv[1:])
     parser = argparse.ArgumentParser(
         prog='experiments', description='Run the paper experiments E0-E5 in simulation '
         '(or "experiments compare -h", "experiments calibrate -h", '
