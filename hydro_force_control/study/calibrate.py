@@ -125,7 +125,8 @@ def search_summary(settings, records, wall_time):
         'search_complete': Value(len(complete), '', 'candidates run on every experiment'),
         'search_stopped_early': Value(len(records) - len(complete), '',
                                       'candidates stopped early (failing too many claims)'),
-        'search_wall_time': Value(wall_time / 60.0, 'min', 'wall time of the search'),
+        'search_wall_time': Value(wall_time / 60.0, 'min',
+                                  'wall time of the (last) run of the search'),
         'search_worker_time': Value(worker / 60.0, 'min', 'worker time of all candidates'),
         'search_claims_total': Value(base['total'], '', 'claims a candidate is scored on'),
         'search_base_held': Value(base['held'], '', 'claims the base preset holds'),
@@ -163,7 +164,9 @@ def search_summary(settings, records, wall_time):
                                               f'{name} of the base preset')
     # The argued starting points (generation 0 after the base): those of the valve's
     # characteristic, and the viscoelastic rubber alone.
-    seeds = list(zip(settings.seeds, gen0[1:]))
+    by_index = {r['index']: r for r in gen0}
+    seeds = [(seed, by_index[i + 1]) for i, seed in enumerate(settings.seeds)
+             if i + 1 in by_index]
     rubber = [r for seed, r in seeds if all(k.startswith('rubber.') for k, _ in seed)]
     out['search_valve_seeds_held'] = Value(
         [r['held'] for seed, r in seeds if any(k.startswith('flow_gain') for k, _ in seed)],

@@ -22,6 +22,17 @@ from hydro_force_control.study.calibrate_search import (parse_assignment, QUICK,
                                                         search, Settings, sweep)
 
 
+def _write_results(path, summarize):
+    """Write ``summarize()`` to ``path``; on a ``ValueError`` say why in one line, False."""
+    try:
+        results.write(path, 'calibration', summarize())
+    except ValueError as exc:
+        print(f'experiments calibrate: error: {path}: {exc} (the logs and reports are written)',
+              file=sys.stderr)
+        return False
+    return True
+
+
 def main(argv=None):
     """``experiments calibrate``: run or continue a search; return 0, or 2 on bad input."""
     parser = argparse.ArgumentParser(
@@ -85,9 +96,10 @@ def main(argv=None):
         write_sweep(path, settings, name, records, fixed)
         write_sweep_log(path.with_suffix('.jsonl'), records)
         # The sweep's named results beside its report (the docs quote the committed ones).
-        results.write(path.with_name(f'{path.stem}-results.json'), 'calibration',
-                      calibrate.sweep_summary(records))
-        print(f'wrote {path}')
+        named = path.with_name(f'{path.stem}-results.json')
+        if not _write_results(named, lambda: calibrate.sweep_summary(records)):
+            return 1
+        print(f'wrote {path} and {named}')
         return 0
 
     def progress(record, best, elapsed):
@@ -103,14 +115,17 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     report = out / 'calibration.md'
     write_report(report, settings, records, wall)
+    wrote = f'{report}'
     if any(r['complete'] for r in records):
         # The search's named results beside its report (this run's wall time).
-        results.write(out / 'results.json', 'calibration',
-                      calibrate.search_summary(settings, records, wall))
+        if not _write_results(out / 'results.json',
+                              lambda: calibrate.search_summary(settings, records, wall)):
+            return 1
+        wrote += f" and {out / 'results.json'}"
     best = best_records(records, 1)
     summary = (f"best {best[0]['held']}/{best[0]['total']} claims" if best
                else 'no complete candidate yet')
-    print(f'{len(records)} candidates in {log}; {summary}; wrote {report}')
+    print(f'{len(records)} candidates in {log}; {summary}; wrote {wrote}')
     return 0
 
 

@@ -72,10 +72,15 @@ def test_quick_search_logs_four_candidates_and_writes_the_report(quick):
 
 @pytest.mark.slow
 def test_an_interrupted_search_resumes_to_the_same_candidates(tmp_path, quick):
+    # A search killed after two candidates leaves its log's first lines (it appends each
+    # record as it finishes); two resumed runs, the first stopped by --candidates, evaluate the
+    # rest: the same candidates as the uninterrupted search.
     log = tmp_path / 'search.jsonl'
-    assert main(['calibrate', '--quick', '--out', str(tmp_path), '--candidates', '2']) == 0
-    first = log.read_text()
-    assert len(first.splitlines()) == 3
+    first = ''.join(line + '\n' for line in
+                    (quick / 'search.jsonl').read_text().splitlines()[:3])
+    log.write_text(first)
+    assert main(['calibrate', '--quick', '--out', str(tmp_path), '--candidates', '3']) == 0
+    assert len(log.read_text().splitlines()) == 4
     assert main(['calibrate', '--quick', '--out', str(tmp_path)]) == 0
     text = log.read_text()
     assert text.startswith(first)               # appended, nothing rewritten
