@@ -314,7 +314,9 @@ def test_the_sweep_table_block_shows_the_committed_sweep(committed):
     _, sweep = committed
     values = _values(calibrate.sweep_summary(sweep))
     table = calibrate.DOC_BLOCKS['calibration-sweep-table'][1](values).splitlines()
-    assert table[0].split(' | ')[1:] and len(table) == 2 + 7
+    assert [c.strip() for c in table[0].strip('|').split('|')[1:]] == [
+        f'{g:g}' for g in values['sweep_values']]
+    assert len(table) == 2 + 7                  # header, rule, seven rows
     held = table[2].strip('|').split('|')[1:]
     best = values['sweep_held'].index(max(values['sweep_held']))
     assert held[best].strip() == f"**{max(values['sweep_held'])}**"
