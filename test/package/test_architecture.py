@@ -196,11 +196,11 @@ def test_only_the_docs_tool_imports_the_bench():
     assert users == {'hydro_force_control.tools.docs': {'bench.results'}}
 
 
-def test_the_benchmark_tables_render_without_ros_rosbags_or_matplotlib():
+def test_every_docs_block_renders_without_ros_rosbags_or_matplotlib():
+    # make docs --tables / --check read the committed files only: no ROS, rosbags or plots.
     code = ('from hydro_force_control.tools import docs\n'
-            'for rel, name, render in docs.SECTIONS:\n'
-            '    if name.startswith("bench"):\n'
-            '        assert render().count("|") > 10, name\n'
+            'for name, render in docs.blocks().items():\n'
+            '    assert render().count("|") > 10, name\n'
             'print("rendered")\n')
     result = _run_blocked(code, BLOCKED_FOR_OFFLINE)
     assert result.returncode == 0, result.stderr
