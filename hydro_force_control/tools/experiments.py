@@ -16,7 +16,7 @@ import sys
 import time
 
 from hydro_force_control.sim.plant import PRESETS
-from hydro_force_control.study import calibrate, compare, first_contact
+from hydro_force_control.study import calibrate, first_contact
 from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
                                                    load_experiment, metrics_table, plot_experiment,
                                                    run_experiment, with_plant_preset, write_report)
@@ -28,7 +28,8 @@ def main(argv=None):
     """Run the selected experiments; return 0, or 2 with a one-line error on bad input."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ['compare']:
-        return compare.main(argv[1:])
+        from hydro_force_control.tools.compare import main as compare_main
+        return compare_main(argv[1:])
     if argv[:1] == ['first-contact']:
         return first_contact.main(argv[1:])
     if argv[:1] == ['calibrate']:
