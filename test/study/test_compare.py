@@ -1,14 +1,21 @@
-"""The controller comparison: the set of runs, the score, the report, the CLI (quick set)."""
+"""The controller comparison: the set of runs, the score, the summary, the report, the CLI."""
 
+import dataclasses
+import json
 import math
 
 from hydro_force_control.sim.plant import PlantParams
-from hydro_force_control.study import compare
+from hydro_force_control.study import compare, results as study_results
+from hydro_force_control.tools import compare as compare_tool
 from hydro_force_control.tools.experiments import main as experiments_main
 import pytest
 
 ALL_CONTROLLERS = ('paper (36)', 'paper (13)', 'paper (36) + guard + estimation',
                    'proxy large B_x', 'smith', 'admittance', 'pi')
+KEYS = ('eq36', 'eq13', 'guard', 'proxy_large_bx', 'smith', 'admittance', 'pi')
+# The cases of the quick set (config/compare.yaml, section quick) as summary key fragments.
+QUICK_TAGS = ('e3_rubber_td_0p3', 'td_sweep_rubber_x0p5', 'td_sweep_rubber_x1p5',
+              'kr_sweep_steel_x0p5', 'kr_sweep_steel_x2', 'chirp')
 
 
 def test_every_registered_algorithm_takes_part(monkeypatch):
@@ -22,15 +29,11 @@ def test_every_registered_algorithm_takes_part(monkeypatch):
 
 
 @pytest.fixture(scope='module')
-def quick_run(tmp_path_factory):
-    """Run ``experiments compare --quick`` once with a doc to update; yield (out, doc, rc)."""
+def quick(tmp_path_factory):
+    """Run the quick comparison once the way the command does; yield (out dir, runs, note)."""
     out = tmp_path_factory.mktemp('compare')
-    doc = out / 'comparison.md'
-    doc.write_text(f'# Conclusions\n\nprose\n\n{compare.DOC_BEGIN}\nold\n{compare.DOC_END}\n'
-                   'more prose\n')
-    rc = experiments_main(['compare', '--quick', '--out', str(out), '--jobs', '2',
-                           '--doc', str(doc)])
-    yield out, doc, rc
+    runs, note = compare_tool.compare(out, quick=True, jobs=2)
+    yield out, runs, note
 
 
 def test_full_set_is_every_controller_on_every_case():
@@ -39,6 +42,9 @@ def test_full_set_is_every_controller_on_every_case():
     assert len(cases) == len(ALL_CONTROLLERS) * (3 + 2 * 2 * 5 + 1)
     assert len({c.key for c in cases}) == len(cases)
     assert {c.controller for c in cases} == set(ALL_CONTROLLERS)
+    # Every run has its own summary key (case tag, controller key).
+    assert len({(compare.case_tag(c), compare.controller_key(c)) for c in cases}) == len(cases)
+    assert {compare.controller_key(c) for c in cases} == set(KEYS)
     for c in cases:
         p = c.scenario.controller
         k_true = PlantParams.preset('paper_lab',
@@ -79,9 +85,10 @@ def test_score_ranks_contact_losses_below_any_error():
     assert compare.score(calm, chirp=True) < compare.score(bouncing, chirp=True)
 
 
-def test_quick_compare_writes_report_tables_plots_and_csv(quick_run):
-    out, _, rc = quick_run
-    assert rc == 0
+# ---------------------------------------------------------------- the command's files
+def test_quick_compare_writes_report_tables_plots_csv_and_results(quick):
+    out, runs, note = quick
+    assert note is None
     report = (out / 'report.md').read_text()
     for heading in ('## Verdict', '## Tuning applied', '## E3', '## Deadtime estimate error',
                     '## Stiffness estimate error', '## E5(b)'):
@@ -93,52 +100,179 @@ def test_quick_compare_writes_report_tables_plots_and_csv(quick_run):
     assert '| controller \\ K^_r/K_r | 0.5 | 2 |' in report
     for name in ALL_CONTROLLERS:
         assert f'| {name} |' in report
-    assert 'is best in' in report and 'Cases won:' in report
+    # The report's verdict is the verdict of the ranking (the docs' block renders the same).
+    assert '\n'.join(compare.verdict(runs)[1]) in report
     for group in compare.GROUPS:
         png = out / f'compare_{group}.png'
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
         assert f'](compare_{group}.png)' in report
     rows = (out / 'metrics.csv').read_text().splitlines()
     assert rows[0].startswith('group,case,ratio,controller,settling_time_max')
-    assert len(rows) == 1 + len(ALL_CONTROLLERS) * (1 + 2 + 2 + 1)
+    assert len(rows) == 1 + len(ALL_CONTROLLERS) * len(QUICK_TAGS)
+    data = json.loads((out / 'results.json').read_text())
+    assert data == study_results.to_data('compare', compare.summary(runs))
 
 
-def test_quick_compare_rewrites_only_the_generated_block_of_the_doc(quick_run):
-    _, doc, _ = quick_run
-    text = doc.read_text()
-    assert text.startswith('# Conclusions\n\nprose\n\n')
-    assert text.endswith(f'{compare.DOC_END}\nmore prose\n')
-    assert 'old' not in text and 'is best in' in text
-
-
-def test_the_stabilizer_keeps_contact_where_eq_13_bounces(quick_run):
+def test_the_stabilizer_keeps_contact_where_eq_13_bounces(quick):
     # The paper's central claim (Sec. 5.5, E3): at T_d = 0.3 s, B_x = 1e4, (13) alone makes the
     # rod bounce off the block and (36) does not. A robust relation, not a calibrated number.
-    out, _, _ = quick_run
-    rows = {}
-    for line in (out / 'metrics.csv').read_text().splitlines()[1:]:
-        group, case, _, ctrl, *values = line.split(',')
-        if group == 'E3' and case == 'rubber T_d=0.3':
-            rows[ctrl] = dict(zip(('settle', 'overshoot', 'rms', 'bias', 'osc', 'losses'),
-                                  map(float, values[:6])))
-    assert rows['paper (36)']['losses'] == 0 < rows['paper (13)']['losses']
-    assert rows['paper (36)']['osc'] < 0.5 * rows['paper (13)']['osc']
-
-
-def test_update_doc_needs_the_markers(tmp_path):
-    path = tmp_path / 'x.md'
-    path.write_text('no markers\n')
-    with pytest.raises(ValueError, match='no generated block'):
-        compare.update_doc(path, {})
+    _, runs, _ = quick
+    e3 = {c.controller: r.metrics for c, r in runs.values() if c.group == 'E3'}
+    assert e3['paper (36)']['contact_losses'] == 0 < e3['paper (13)']['contact_losses']
+    assert e3['paper (36)']['oscillation_max'] < 0.5 * e3['paper (13)']['oscillation_max']
 
 
 def test_bad_command_lines_exit_2(tmp_path, capsys):
-    assert compare.main(['--jobs', '0', '--out', str(tmp_path)]) == 2
-    assert compare.main(['--quick', '--controllers', 'lqr', '--out', str(tmp_path)]) == 2
+    assert compare_tool.main(['--jobs', '0', '--out', str(tmp_path)]) == 2
+    assert compare_tool.main(['--quick', '--controllers', 'lqr', '--out', str(tmp_path)]) == 2
     assert 'unknown controllers' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:      # docs are written by `make docs` only
+        compare_tool.main(['--quick', '--doc', 'docs/comparison.md', '--out', str(tmp_path)])
+    assert exc.value.code == 2
 
 
-def test_the_comparison_doc_has_the_markers_the_command_rewrites():
-    from pathlib import Path
-    text = (Path(__file__).resolve().parents[2] / 'docs' / 'comparison.md').read_text()
-    assert compare.DOC_BEGIN in text and compare.DOC_END in text
+def test_a_restricted_run_reports_and_says_why_it_writes_no_results(tmp_path, capsys):
+    out = tmp_path / 'pi'
+    assert experiments_main(['compare', '--quick', '--controllers', 'pi', '--jobs', '2',
+                             '--out', str(out)]) == 0
+    err = capsys.readouterr().err
+    assert 'no results.json' in err and 'eq36' in err
+    assert (out / 'report.md').exists() and not (out / 'results.json').exists()
+
+
+# ---------------------------------------------------------------- the summary (quick runs)
+def test_summary_has_units_and_counts_consistent_with_the_runs(quick):
+    _, runs, _ = quick
+    values = compare.summary(runs)
+    assert all(isinstance(v, study_results.Value) and v.what for v in values.values())
+    assert {v.unit for v in values.values()} <= {'', 'N', 's', '%'}
+    assert values['runs'].value == len(runs) == len(ALL_CONTROLLERS) * len(QUICK_TAGS)
+    assert values['cases'].value == len(QUICK_TAGS) == len(values['ranking'].value)
+    assert values['controller_keys'].value == list(KEYS)
+    # Every case has one winner; every run is ranked once.
+    assert sum(values[f'{k}_best_cases'].value for k in KEYS) == len(QUICK_TAGS)
+    for row in values['ranking'].value:
+        assert sorted(r['controller'] for r in row['runs']) == sorted(ALL_CONTROLLERS)
+    for key, label in zip(KEYS, ALL_CONTROLLERS):
+        mine = [r.metrics['contact_losses'] for c, r in runs.values() if c.controller == label]
+        assert values[f'{key}_contact_losses'].value == sum(mine)
+        assert values[f'{key}_lost_contact_cases'].value == sum(1 for n in mine if n)
+        assert values[f'{key}_near_best_cases'].value >= values[f'{key}_best_cases'].value
+    by_run = {(compare.case_tag(c), compare.controller_key(c)): r.metrics
+              for c, r in runs.values()}
+    for tag in QUICK_TAGS[:-1]:
+        v = values[f'eq36_steady_rms_{tag}']
+        assert v.unit == 'N' and v.value == by_run[tag, 'eq36']['steady_rms_max']
+        best = values[f'best_baseline_{tag}'].value
+        assert best in ('proxy large B_x', 'smith', 'admittance', 'pi')
+    assert values['guard_tracking_rms_chirp'].value == by_run['chirp', 'guard']['tracking_rms']
+    # A value of a case the quick set does not have is left out, not invented.
+    assert 'eq36_steady_rms_e3_steel_td_0p6' not in values
+    assert 'eq36_steady_rms_halved_rubber' in values and 'eq36_steady_rms_halved_steel' in values
+
+
+def _with(runs, tag, key, **metrics):
+    """Return ``runs`` with the metrics of run (tag, key) updated by ``metrics``."""
+    out = {}
+    for k, (c, r) in runs.items():
+        if (compare.case_tag(c), compare.controller_key(c)) == (tag, key):
+            r = dataclasses.replace(r, metrics={**r.metrics, **metrics})
+        out[k] = (c, r)
+    return out
+
+
+def test_summary_follows_the_runs(quick):
+    _, runs, _ = quick
+    before = compare.summary(runs)
+    # (36) losing contact in E3 ranks it last there and is counted.
+    after = compare.summary(_with(runs, 'e3_rubber_td_0p3', 'eq36', contact_losses=2))
+    assert after['eq36_lost_contact_cases'].value == before['eq36_lost_contact_cases'].value + 1
+    row = next(r for r in after['ranking'].value if r['case'] == 'rubber T_d=0.3')
+    losing = [r for r in row['runs'] if r['contact_losses'] > 0]
+    assert row['runs'][-len(losing):] == losing
+    assert 'paper (36)' in [r['controller'] for r in losing]
+    assert after['first_to_touch_e3_rubber_td_0p3'].value != 'paper (36)'
+    # (36) with no steady error and no contact loss wins the case.
+    case = 'steel K^_r/K_r=2'
+    won = next(r for r in before['ranking'].value if r['case'] == case)['runs'][0]
+    after = compare.summary(_with(runs, 'kr_sweep_steel_x2', 'eq36', steady_rms_max=0.0,
+                                  contact_losses=0))
+    assert after['eq36_steady_rms_kr_sweep_steel_x2'].value == 0.0
+    row = next(r for r in after['ranking'].value if r['case'] == case)
+    assert row['runs'][0] == {'controller': 'paper (36)', 'value': 0.0, 'contact_losses': 0}
+    assert after['eq36_best_cases'].value == (before['eq36_best_cases'].value
+                                              + (won['controller'] != 'paper (36)'))
+
+
+def test_summary_needs_every_controller_it_names(quick):
+    _, runs, _ = quick
+    without = {k: cr for k, cr in runs.items() if cr[0].controller != 'smith'}
+    with pytest.raises(ValueError, match='no runs of smith'):
+        compare.summary(without)
+
+
+def test_the_docs_verdict_block_renders_the_committed_ranking_like_the_report(quick):
+    _, runs, _ = quick
+    # Through JSON (6 significant digits) the block says what the report says.
+    data = study_results.to_data('compare', compare.summary(runs))
+    values = {k: e['value'] for k, e in json.loads(study_results.dumps(data))['values'].items()}
+    _, render = compare.DOC_BLOCKS['compare-verdict']
+    assert render(values) == '\n'.join(compare.verdict(runs)[1])
+
+
+# ---------------------------------------------------------------- what docs/comparison.md says
+@pytest.fixture(scope='module')
+def committed():
+    return study_results.load('compare')
+
+
+def test_doc_the_paper_controller_and_the_guard_never_lose_contact_and_eq13_always(committed):
+    # "(36) ... never loses contact", "loses contact in none of the cases", the guard "never
+    # loses contact", "(13) alone bounces off the block in every case".
+    assert committed['eq36_contact_losses'] == committed['eq36_lost_contact_cases'] == 0
+    assert committed['guard_contact_losses'] == 0
+    assert committed['eq13_lost_contact_cases'] == committed['cases']
+
+
+def test_doc_a_baseline_wins_at_0p6_s_and_with_halved_estimates(committed):
+    for env in ('rubber', 'steel'):
+        assert (committed[f'best_baseline_steady_rms_e3_{env}_td_0p6']
+                < committed[f'eq36_steady_rms_e3_{env}_td_0p6'])
+        best, eq36 = (committed[f'{who}_steady_rms_halved_{env}']
+                      for who in ('best_baseline', 'eq36'))
+        assert all(b < p for b, p in zip(best, eq36)) and len(best) == 2
+        # "favour Smith and large B_x"
+        for sweep in ('td_sweep', 'kr_sweep'):
+            assert committed[f'best_baseline_{sweep}_{env}_x0p5'] in ('smith', 'proxy large B_x')
+
+
+def test_doc_who_settles_and_who_touches_first(committed):
+    # At 0.3 s (36) is "the only one of the paper's controllers and the baselines that settles
+    # any plateau", "its guarded extension settles more"; at 0.6 s "no controller but the
+    # guarded extension settles"; (36) "touches the block first among the controllers that keep
+    # contact".
+    assert committed['settling_controllers_e3_rubber_td_0p3'] == [compare.PAPER_LABEL,
+                                                                  compare.GUARD_LABEL]
+    assert (committed['guard_plateaus_settled_e3_rubber_td_0p3']
+            > committed['eq36_plateaus_settled_e3_rubber_td_0p3'])
+    for env in ('rubber', 'steel'):
+        assert committed[f'settling_controllers_e3_{env}_td_0p6'] == [compare.GUARD_LABEL]
+    assert committed['first_to_touch_e3_rubber_td_0p3'] == compare.PAPER_LABEL
+
+
+def test_doc_the_paper_controller_stays_best_with_over_estimates(committed):
+    assert committed['eq36_beats_baselines_over_estimates'] == len(
+        committed['over_estimate_cases']) == 4
+
+
+def test_doc_chirp_smith_against_the_paper_controller(committed):
+    # "Smith has a lower tracking RMS than (36) ..., but less gain at 0.25 Hz. (36) keeps the
+    # highest gain of the paper's controllers and the baselines that keep contact at 0.25-0.4 Hz"
+    assert committed['smith_tracking_rms_chirp'] < committed['eq36_tracking_rms_chirp']
+    assert committed['smith_gain_0p25hz_chirp'] < committed['eq36_gain_0p25hz_chirp']
+    rivals = [k for k in committed['controller_keys']
+              if k != 'guard' and committed[f'{k}_contact_losses_chirp'] == 0]
+    assert 'eq36' in rivals
+    for f in ('0p25', '0p4'):
+        assert committed[f'eq36_gain_{f}hz_chirp'] == max(committed[f'{k}_gain_{f}hz_chirp']
+                                                          for k in rivals)
