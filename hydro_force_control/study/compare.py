@@ -38,7 +38,6 @@ import numpy as np
 
 CONFIG_PATH = config_dir() / 'compare.yaml'
 
-
 GROUPS = ('E3', 'deadtime_sweep', 'stiffness_sweep', 'E5b')
 GROUP_TITLES = {
     'E3': 'E3: software deadtime, T^_d = T_d',

@@ -2,7 +2,7 @@
 The comparison's report: its tables, ``report.md``, ``metrics.csv`` and the PNG plots.
 
 ``tools.compare`` (``experiments compare``) writes them from the runs of ``study.compare``;
-the verdict in the report is :func:`study.compare.verdict_lines` of the same ranking that the
+the verdict in the report is :func:`study.compare_verdict.verdict_lines` of the ranking that the
 docs quote from ``docs/results/compare.json``.
 """
 
