@@ -276,3 +276,12 @@ def test_doc_chirp_smith_against_the_paper_controller(committed):
     for f in ('0p25', '0p4'):
         assert committed[f'eq36_gain_{f}hz_chirp'] == max(committed[f'{k}_gain_{f}hz_chirp']
                                                           for k in rivals)
+
+
+def test_doc_the_guard_misses_only_halved_estimate_cases(committed):
+    # "it misses N (...): it learns the true values and then behaves as with them, where the
+    # baselines' halved estimates happen to suit this valve"
+    assert committed['guard_missed_count'] == len(committed['guard_missed_cases'])
+    assert committed['guard_near_best_cases'] + committed['guard_missed_count'] \
+        == committed['cases']
+    assert all(name.endswith('=0.5') for name in committed['guard_missed_cases'])
