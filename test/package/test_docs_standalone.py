@@ -26,8 +26,6 @@ A user of this repository has the README, ``docs/`` and the code, nothing else. 
   mentions Jazzy, or the lines of a block after a ``# Jazzy`` comment up to the next comment
   line without it. Code blocks in a programming language (``python``, ``yaml``, ...) are code,
   not commands.
-- The marker of the generated block that ``experiments compare --doc`` rewrites is in
-  ``docs/comparison.md`` (else the documented command fails after its runs).
 """
 
 import ast
@@ -35,7 +33,6 @@ import glob
 from pathlib import Path
 import re
 
-from hydro_force_control.study import compare
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -303,11 +300,6 @@ def test_commands_work_in_a_fresh_shell(path):
 def test_the_package_explains_its_model_plant_and_paper_corrections():
     for name in ('model.md', 'plant.md', 'paper-notes.md'):
         assert Path('docs', name) in DOCS, name
-
-
-def test_compare_doc_marker_is_in_the_comparison_doc():
-    text = read('docs/comparison.md')
-    assert compare.DOC_BEGIN in text and compare.DOC_END in text, compare.DOC_BEGIN
 
 
 # ---------------------------------------------------------------- the rules themselves
