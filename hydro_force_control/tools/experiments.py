@@ -16,7 +16,7 @@ import sys
 import time
 
 from hydro_force_control.sim.plant import PRESETS
-from hydro_force_control.study import calibrate, compare, first_contact
+from hydro_force_control.study import calibrate, compare
 from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
                                                    load_experiment, metrics_table, plot_experiment,
                                                    run_experiment, with_plant_preset, write_report)
@@ -30,7 +30,8 @@ def main(argv=None):
     if argv[:1] == ['compare']:
         return compare.main(argv[1:])
     if argv[:1] == ['first-contact']:
-        return first_contact.main(argv[1:])
+        from hydro_force_control.tools.first_contact import main as first_contact_main
+        return first_contact_main(argv[1:])
     if argv[:1] == ['calibrate']:
         return calibrate.main(argv[1:])
     parser = argparse.ArgumentParser(

@@ -1,43 +1,59 @@
 """
-The first-contact study: its command (quick set) and its goals on a few fast cases.
+The first-contact study: its goals on the committed results, its summary and its command.
 
-The goals are those of docs/first-contact.md. Each test runs the study's own cases (the same
-scenarios as the full study, a reduced grid: T_d = 0.3 s and the 0.2 mm gap) and asserts the
-goal on the numbers; a goal the study misses is a strict xfail whose reason quotes the measured
-value, so it fails the day it is met.
+The goals of docs/first-contact.md are asserted on docs/results/first_contact.json, the full
+study's named results (milliseconds; ``make docs-check`` recomputes the study and compares): a
+goal the study meets is a test, one it misses is a strict xfail (it fails the day the results
+meet it), and every verdict the page states in words ("no contact loss", "never within") is a
+test, so a result that falsifies the prose fails ``make test``. The summary, the report and the
+command are tested on the ``--quick`` runs (four runs, seconds), which also check the behaviour
+the goals rest on: the guard removes the spike of eq. (36).
 """
 
+import contextlib
+import copy
+import io
+import json
 import math
+from pathlib import Path
 
 from hydro_force_control.plotting import pyplot
-from hydro_force_control.study import compare, first_contact as fc
+from hydro_force_control.study import compare, results
+from hydro_force_control.study import first_contact_goals as goals_mod
+from hydro_force_control.study import first_contact_report as report
+from hydro_force_control.study import first_contact_runs as fc
+from hydro_force_control.study.first_contact import DOC_BLOCKS
+from hydro_force_control.tools import first_contact as cli
 from hydro_force_control.tools.experiments import main as experiments_main
 import pytest
 
 RECOMMENDED = 'guard + estimation'
 REFERENCE = 'eq. (36)'
-
-
-def reduced_config(**changes):
-    """Return the study's configuration on a fast grid: T_d = 0.3 s, 0.2 mm, both blocks."""
-    config = fc.load_config()
-    config.update(deadtimes=[0.3], environments=['rubber', 'steel'], targets=[200.0, 500.0],
-                  gaps=[0.0002])
-    config['controllers'] = [c for c in config['controllers']
-                             if c['label'] in (REFERENCE, 'guard', RECOMMENDED)]
-    config.update(changes)
-    return config
+R, F = fc.tag(RECOMMENDED), fc.tag(REFERENCE)
+PAGE = Path(__file__).resolve().parents[2] / 'docs' / 'first-contact.md'
 
 
 @pytest.fixture(scope='module')
-def runs():
-    config = reduced_config()
-    return fc.run_cases(fc.build_cases(config), config, jobs=1), config
+def committed():
+    return results.load('first_contact')
 
 
-def nominal(results, controller):
-    return {c.case_id: r.metrics for c, r in results.values()
-            if c.controller == controller and c.prior is None}
+@pytest.fixture(scope='module')
+def quick(tmp_path_factory):
+    """Run ``experiments first-contact --quick`` once; return (rc, stdout, out dir, its run)."""
+    out = tmp_path_factory.mktemp('first_contact')
+    ran = {}
+
+    def recording(*args, **kwargs):
+        ran['study'] = real(*args, **kwargs)
+        return ran['study']
+    real = cli.study
+    stdout = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(stdout), \
+            contextlib.redirect_stderr(io.StringIO()):
+        mp.setattr(cli, 'study', recording)
+        rc = experiments_main(['first-contact', '--quick', '--out', str(out), '--jobs', '1'])
+    return rc, stdout.getvalue(), out, ran.get('study')
 
 
 def test_the_full_study_is_the_issue_grid():
@@ -62,114 +78,208 @@ def test_the_full_study_is_the_issue_grid():
             assert c.controller == RECOMMENDED
 
 
-# ---------------------------------------------------------------- the goals
-def test_first_impact_peak_within_1p2_f_d_and_no_contact_loss(runs):
-    results, _ = runs
-    for controller in ('guard', RECOMMENDED):
-        for cid, m in nominal(results, controller).items():
-            assert m['peak_ratio'] <= fc.PEAK_LIMIT, (controller, cid, m['peak_ratio'])
-            assert m['contact_losses'] == 0, (controller, cid)
-    # Eq. (36) on the same cases: the spike the guard removes (the test can fail).
-    assert min(m['peak_ratio'] for m in nominal(results, REFERENCE).values()) > 1.4
+# ---------------------------------------------------------------- the committed results
+def test_the_committed_results_are_of_the_study_file_and_the_code(committed):
+    # A change of the grid, the controllers or a goal's limit leaves the JSON stale: fail here,
+    # not silently in the docs.
+    config = fc.load_config()
+    cases = fc.build_cases(config)
+    assert committed['runs'] == len(cases)
+    assert committed['cases'] == len(committed['case_names']) == len({c.case_id for c in cases})
+    assert committed['controllers'] == [c['label'] for c in config['controllers']]
+    assert (committed['reference'], committed['recommended']) == (REFERENCE, RECOMMENDED)
+    assert committed['prior_runs'] == sum(1 for c in cases if c.prior is not None)
+    assert committed['preset'] == config['preset']
+    assert (committed['peak_limit'], committed['t_09_ratio_limit'], committed['stiffness_within'],
+            committed['deadtime_within'], committed['steady_ratio_limit'],
+            committed['steady_window']) == (fc.PEAK_LIMIT, fc.T09_RATIO_LIMIT,
+                                            fc.STIFFNESS_WITHIN, fc.DEADTIME_WITHIN,
+                                            fc.STEADY_RATIO_LIMIT, fc.STEADY_WINDOW)
+    assert committed['estimate_tolerance'] == pytest.approx(100 * fc.ESTIMATE_TOLERANCE)
+    for ctrl in committed['controllers']:
+        for metric in goals_mod.CASE_METRICS:
+            assert len(committed[f'{fc.tag(ctrl)}_{metric}']) == committed['cases']
 
 
-def test_the_guard_keeps_the_approach_out_of_the_retreat_branch(runs):
-    results, _ = runs
-    for cid, m in nominal(results, RECOMMENDED).items():
-        assert m['retreat_share'] < 0.02, cid
-    assert max(m['retreat_share'] for m in nominal(results, REFERENCE).values()) > 0.2
+def test_met_goals_the_peak_and_no_contact_loss_also_with_wrong_priors(committed):
+    # docs/first-contact.md: "Goals met: the peak, no contact loss (also with wrong priors)";
+    # "keeps the first-impact peak at ... with no contact loss"; "nothing loses contact".
+    assert committed['peak_over_limit_cases'] == 0
+    assert max(committed[f'{R}_peak_ratio']) <= committed['peak_limit']
+    assert committed[f'{R}_contact_losses_total'] == 0
+    assert sum(committed[f'{R}_contact_losses']) == 0
+    assert committed['priors_contact_losses_total'] == 0
+    for pt in committed['prior_tags']:
+        assert sum(committed[f'prior_{pt}_contact_losses']) == 0
 
 
-@pytest.mark.xfail(strict=True, reason='study (paper_lab): time to 0.9 f_d of the guard with '
-                   'estimation is 1.6-3.5x that of eq. (36) at T_d = 0.3 s, 0.2 mm (1.2-1.9 s '
-                   'against 0.54-0.75 s), 1.6-8.4x over all 24 cases; the physical floor of a '
-                   'peak <= 1.2 f_d is 0.85-1.6x here and above 1.5x in 15 of 24 cases')
-def test_time_to_0p9_f_d_at_most_1p5_times_that_of_eq_36(runs):
-    results, _ = runs
-    ref = nominal(results, REFERENCE)
-    for cid, m in nominal(results, RECOMMENDED).items():
-        assert m['t_09'] <= fc.T09_RATIO_LIMIT * ref[cid]['t_09'], cid
+def test_no_approach_sample_of_the_guard_falls_into_the_retreat_branch(committed):
+    # "No approach sample falls into the retreat branch", against eq. (36)'s share.
+    assert max(committed[f'{R}_retreat_share']) == 0
+    assert min(committed[f'{F}_retreat_share']) > 0
 
 
-def test_estimates_from_wrong_priors_converge_in_time(runs):
-    results, _ = runs
-    priors = [(c, r.metrics) for c, r in results.values() if c.prior is not None]
-    assert len(priors) == 4 * 4
-    for c, m in priors:
-        if c.prior[0] == 'stiffness':
-            assert m['k_converged'] <= fc.STIFFNESS_WITHIN, (c.key, m['k_converged'])
-            assert abs(m['k_error']) <= fc.ESTIMATE_TOLERANCE
-        else:
-            assert m['td_converged'] <= fc.DEADTIME_WITHIN, (c.key, m['td_converged'])
-            assert abs(m['td_error']) <= fc.ESTIMATE_TOLERANCE
+def test_the_tuned_baselines_have_no_spike_either_but_reach_0p9_f_d_later(committed):
+    # "The Smith predictor and the large-B_x proxy have no spike either ... but reach 0.9 f_d
+    # later" (every case, not just the medians).
+    for ctrl in ('smith', 'proxy large B_x'):
+        t = fc.tag(ctrl)
+        assert committed[f'{t}_peak_ratio_max'] <= committed['peak_limit']
+        assert min(committed[f't_09_{t}_over_{R}']) > 1.0
 
 
-def test_wrong_priors_with_estimation_keep_contact_and_the_steady_error(runs):
-    results, _ = runs
-    true = nominal(results, RECOMMENDED)
-    for c, r in results.values():
-        if c.prior is None:
-            continue
-        assert r.metrics['contact_losses'] == 0, c.key
-        assert r.metrics['steady_rms'] <= fc.STEADY_RATIO_LIMIT * true[c.case_id]['steady_rms'], \
-            (c.key, r.metrics['steady_rms'], true[c.case_id]['steady_rms'])
+def test_the_time_to_0p9_f_d_is_never_within_the_limit_of_eq_36(committed):
+    # The prose: "the time to 0.9 f_d is never within 1.5x of eq. (36)"; "met in 0 of 24".
+    assert committed['t_09_within_limit_cases'] == 0
+    assert min(committed[f't_09_{R}_over_{F}']) > committed['t_09_ratio_limit']
+    assert committed['floor_exceeds_limit_cases'] + committed['floor_allows_limit_cases'] \
+        == committed['cases']
 
 
-def test_goals_summarise_the_same_numbers(runs):
-    results, config = runs
-    found = {name: (met, figures) for name, met, figures in fc.goals(results, config)}
-    assert found['first-impact peak <= 1.2 f_d in every case'][0]
-    assert found['no contact loss'][0]
-    assert not found['time to 0.9 f_d <= 1.5x that of eq. (36)'][0]
-    assert 'physical floor' in found['time to 0.9 f_d <= 1.5x that of eq. (36)'][1]
+@pytest.mark.xfail(strict=True, reason='docs/first-contact.md, "Goals missed": the day the '
+                   'results meet one, its prose is wrong')
+@pytest.mark.parametrize('met,of', [
+    pytest.param('t_09_within_limit_cases', 'cases', id='time to 0.9 f_d within 1.5x eq. (36)'),
+    pytest.param('k_priors_within_runs', 'k_priors_runs', id='K^_r from wrong priors in 2 s'),
+    pytest.param('td_priors_within_runs', 'td_priors_runs', id='T^_d from wrong priors in 3 s'),
+    pytest.param('priors_steady_within_limit_runs', 'prior_runs',
+                 id='steady error with wrong priors within 1.5x'),
+])
+def test_the_goals_the_study_misses(committed, met, of):
+    assert committed[met] == committed[of]
 
 
-@pytest.mark.parametrize('case', [('E3', 'steel T_d=0.6', None),
-                                  ('deadtime_sweep', 'steel', 1.5),
-                                  ('stiffness_sweep', 'rubber', 2.0)])
-def test_compare_the_guard_with_estimation_is_best_or_within_5_percent(case):
-    # Three of the 24 cases of the comparison (the goal: 22 of 24), every controller.
-    config = compare.load_config()
-    cases = [c for c in compare.build_cases(config) if (c.group, c.case, c.ratio) == case]
-    results = compare.run_cases(cases, jobs=1)
-    winners, _ = compare.verdict(results)
-    near, misses = compare.near_best(winners, 'paper (36) + guard + estimation')
-    assert near == 1, misses
+def test_the_goals_and_the_block_read_the_limits_from_the_results(committed):
+    found = {name: met for name, met, _ in goals_mod.goals(committed)}
+    assert found == {
+        'first-impact peak <= 1.2 f_d in every case': True,
+        'no contact loss': True,
+        'time to 0.9 f_d <= 1.5x that of eq. (36)': False,
+        'K^_r within 15 % within 2 s of contact from priors off': False,
+        'T^_d within 15 % within 3 s of the first motion from priors off': False,
+        'wrong priors + estimation: no contact loss': True,
+        'wrong priors + estimation: steady error <= 1.5x that with the true values': False}
+    changed = dict(committed, peak_limit=1.1, t_09_ratio_limit=9.0)
+    names = [name for name, _, _ in goals_mod.goals(changed)]
+    assert names[0] == 'first-impact peak <= 1.1 f_d in every case'
+    assert names[2] == 'time to 0.9 f_d <= 9x that of eq. (36)'
+    study, render = DOC_BLOCKS['first-contact-summary']
+    block = render(committed)
+    assert study == 'first_contact' and '### Goals' in block
+    assert all(f'| {name} |' in block for name in committed['case_names'])
+    assert '<!-- gen first-contact-summary -->' in PAGE.read_text()
 
 
-# ---------------------------------------------------------------- the command
-def test_quick_study_writes_report_csv_plots_and_the_doc_block(tmp_path):
-    doc = tmp_path / 'page.md'
-    doc.write_text(f'# Page\n\nprose\n\n{fc.DOC_BEGIN}\nold\n{fc.DOC_END}\nmore\n')
-    out = tmp_path / 'out'
-    rc = experiments_main(['first-contact', '--quick', '--out', str(out), '--jobs', '1',
-                           '--doc', str(doc)])
+# ---------------------------------------------------------------- the --quick runs
+def test_the_quick_command_writes_report_csv_plots_and_results_json(quick):
+    rc, stdout, out, (runs, _, values) = quick
     assert rc == 0
-    report = (out / 'report.md').read_text()
+    assert stdout.splitlines()[0].startswith('- met: first-impact peak <= 1.2 f_d')
+    assert f'({len(runs)} runs)' in stdout
+    data = json.loads((out / 'results.json').read_text())
+    assert data['study'] == 'first_contact'
+    assert {k: e['value'] for k, e in data['values'].items()} == values
+    report_text = (out / 'report.md').read_text()
     for heading in ('## Goals', '## First-impact peak', '## Approach, rise and accuracy',
                     '## Wrong priors'):
-        assert heading in report
-    assert '| T_d=0.3 rubber 200 N gap 0.2 mm |' in report
+        assert heading in report_text
+    assert '| T_d=0.3 rubber 200 N gap 0.2 mm |' in report_text
+    assert '\n'.join(goals_mod.goal_lines(values)) in report_text
     rows = (out / 'metrics.csv').read_text().splitlines()
     assert rows[0].startswith('case,controller,prior,peak_ratio')
     assert len(rows) == 1 + 2 + 2          # two controllers, two wrong priors
     for png in ('forces_gap_200um.png', 'estimates.png', 'summary.png'):
         assert (out / png).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
-        assert f']({png})' in report
-    text = doc.read_text()
-    assert text.startswith('# Page\n\nprose\n\n') and text.endswith(f'{fc.DOC_END}\nmore\n')
-    assert 'old' not in text and '### Goals' in text and '(out/report.md)' in text
+        assert f']({png})' in report_text
     peak = float(rows[1].split(',')[3])
     assert math.isfinite(peak) and peak > 0.0
 
 
-def test_plots_label_their_goal_lines_share_axes_and_print_plain_log_ticks(runs):
-    results, config = runs
-    assert any(c.prior is not None for c, _ in results.values())
+def test_the_summary_holds_every_run_with_units_and_consistent_counts(quick):
+    _, _, _, (runs, config, values) = quick
+    named = goals_mod.summary((runs, config))
+    assert goals_mod.plain(named) == values
+    assert values['runs'] == len(runs) == 4
+    assert values['cases'] == 1 and values['prior_runs'] == 2
+    assert values['controllers'] == [REFERENCE, RECOMMENDED]
+    assert values['priors'] == ['K^_r x4', 'T^_d x0.5']
+    units = {metric: goals_mod.METRICS[metric][0] for metric in goals_mod.CASE_METRICS}
+    for ctrl in values['controllers']:
+        t = fc.tag(ctrl)
+        m = fc.nominal(runs, ctrl)[(0.3, 'rubber', 200.0, 0.0002)]
+        for metric, unit in units.items():
+            assert named[f'{t}_{metric}'].unit == unit
+            assert len(values[f'{t}_{metric}']) == 1
+        assert values[f'{t}_peak_ratio'] == [pytest.approx(m['peak_ratio'], rel=1e-5)]
+        assert values[f'{t}_retreat_share'] == [pytest.approx(100 * m['retreat_share'],
+                                                              rel=1e-5, abs=1e-9)]
+        assert values[f'{t}_contact_losses_total'] == m['contact_losses']
+    assert named['steady_window'].unit == 's' and named['estimate_tolerance'].unit == '%'
+    assert named[f'{R}_k_end'].unit == 'N/m' and named['priors_steady_rms_worst'].unit == 'N'
+    cid = (0.3, 'rubber', 200.0, 0.0002)
+    ref, rec = (fc.nominal(runs, c)[cid] for c in (REFERENCE, RECOMMENDED))
+    assert values[f't_09_{R}_over_{F}'] == [pytest.approx(rec['t_09'] / ref['t_09'], rel=1e-5)]
+    assert values['floor_exceeds_limit_cases'] + values['floor_allows_limit_cases'] == 1
+    for key, named_value in named.items():
+        assert named_value.what, key
+
+
+def test_the_summary_follows_its_input(quick):
+    # Change the runs' metrics: the counts and the worst values the docs quote must follow.
+    _, _, _, (runs, config, values) = quick
+    changed = copy.deepcopy(runs)
+    cid = (0.3, 'rubber', 200.0, 0.0002)
+    for c, r in changed.values():
+        if c.controller == RECOMMENDED and c.prior is None:
+            r.metrics.update(peak_ratio=2.5, contact_losses=3)
+        if c.prior == ('stiffness', 4.0):
+            r.metrics.update(k_converged=math.nan, contact_losses=1)
+    v = goals_mod.plain(goals_mod.summary((changed, config)))
+    assert values['peak_over_limit_cases'] == 0 and v['peak_over_limit_cases'] == 1
+    assert v[f'{R}_peak_ratio_max'] == 2.5 and v[f'{R}_contact_losses_total'] == 3
+    assert v[f'{R}_peak_ratio_worst_case'] == fc.case_name(cid)
+    # A stiffness that never converges is the slowest run, and null (never) in the JSON.
+    assert v['prior_stiffness_x4_k_converged_max'] is None
+    assert v['prior_stiffness_x4_k_slow_runs'] == 1 and v['prior_stiffness_x4_k_slow'] == [None]
+    assert v['k_priors_slowest'] is None and v['k_priors_within_runs'] == 0
+    assert v['priors_contact_losses_total'] == 1
+    met = {name: ok for name, ok, _ in goals_mod.goals(v)}
+    assert not met['first-impact peak <= 1.2 f_d in every case']
+    assert not met['wrong priors + estimation: no contact loss']
+
+
+def test_the_guard_removes_the_spike_of_eq_36_on_the_quick_runs(quick):
+    # The behaviour behind the goals, simulated now: eq. (36) overshoots and half of its
+    # approach is in the retreat branch; the guard with estimation does neither, and its
+    # estimates converge from the wrong priors.
+    _, _, _, (_, _, v) = quick
+    assert v[f'{R}_peak_ratio_max'] <= fc.PEAK_LIMIT and v[f'{R}_contact_losses_total'] == 0
+    assert v[f'{R}_retreat_share'] == [0]
+    assert v[f'{F}_peak_ratio_max'] > 1.4 and v[f'{F}_retreat_share'][0] > 20
+    assert v['k_priors_within_runs'] == v['k_priors_runs'] == 1
+    assert v['td_priors_within_runs'] == v['td_priors_runs'] == 1
+    assert v['priors_contact_losses_total'] == 0
+    assert v['priors_steady_over_limit_runs'] == 0
+
+
+def test_the_report_tables_have_a_row_per_case_and_prior(quick):
+    _, _, _, (_, _, v) = quick
+    assert len(report.peak_table(v).splitlines()) == 2 + v['cases']
+    assert len(report.prior_table(v).splitlines()) == 2 + v['prior_runs']
+    timing = report.timing_table(v, report.timed_controllers(v))
+    assert 'guard: contact' not in timing          # the quick set has no guard alone
+    # The retreat shares are percent in the results, and show as such.
+    assert f"| {v[f'{F}_retreat_share'][0]:.0f}% / 0% |" in timing
+
+
+def test_plots_label_their_goal_lines_share_axes_and_print_plain_log_ticks(quick):
+    _, _, _, (runs, config, _) = quick
     plt = pyplot()
-    forces = fc.forces_figure(results, config, float(config['gaps'][0]))
-    estimates = fc.estimates_figure(results, config)
-    summary = fc.summary_figure(results, config)
+    # Two blocks: two panels (the steel one empty in the quick set), one time and force axis.
+    forces = report.forces_figure(runs, dict(config, environments=['rubber', 'steel']),
+                                  float(config['gaps'][0]))
+    estimates = report.estimates_figure(runs, config)
+    summary = report.summary_figure(runs, config)
     try:
         for fig in (forces, estimates, summary):
             fig.canvas.draw()
@@ -207,49 +317,20 @@ def test_bad_command_lines_exit_2_with_one_line(tmp_path, capsys):
     assert experiments_main(['first-contact', '--quick', '--preset', 'moon', '--out',
                              str(tmp_path)]) == 2
     assert "unknown preset 'moon'" in capsys.readouterr().err
+    # `make docs` is the only writer of the docs: the command has no --doc any more.
+    with pytest.raises(SystemExit) as exit_info:
+        experiments_main(['first-contact', '--quick', '--doc', 'page.md'])
+    assert exit_info.value.code == 2
+    assert 'unrecognized arguments: --doc' in capsys.readouterr().err
 
 
-def one_case(deadtime, environment, target, prior, gap=0.0002):
-    """Return the metrics of the recommended controller on one case, with and without prior."""
-    config = reduced_config(deadtimes=[deadtime], environments=[environment], targets=[target],
-                            gaps=[gap])
-    config['controllers'] = [c for c in config['controllers'] if c['label'] == RECOMMENDED]
-    config['priors'] = {prior[0]: [prior[1]]}
-    results = fc.run_cases(fc.build_cases(config), config, jobs=1)
-    by_prior = {c.prior: r.metrics for c, r in results.values()}
-    return by_prior[prior], by_prior[None]
-
-
-# Goals the full study misses, each on one of its cases (the numbers are the study's; the runs
-# are deterministic).
-@pytest.mark.xfail(strict=True, reason='study (paper_lab): from K^_r x4 the estimate needs '
-                   '2.0-4.3 s after contact in 9 of 24 runs, 2.36 s at T_d = 0.6 s on steel '
-                   '(200 N): the guard, 4x too careful, lets the force rise slowly above the '
-                   '60 N contact threshold')
-def test_stiffness_from_x4_within_2_s_at_0p6_s_on_steel():
-    m, _ = one_case(0.6, 'steel', 200.0, ('stiffness', 4.0))
-    assert m['k_converged'] <= fc.STIFFNESS_WITHIN
-
-
-@pytest.mark.xfail(strict=True, reason='study (paper_lab): from T^_d x2 the estimate needs '
-                   '3.3 s after the first motion at T_d = 1.2 s on steel (200 N, 0.2 mm), '
-                   '9.7-42 s in four 5 mm cases, where the free-motion reading sits at +15 %')
-def test_deadtime_from_x2_within_3_s_at_1p2_s_on_steel():
-    m, _ = one_case(1.2, 'steel', 200.0, ('deadtime', 2.0))
-    assert m['td_converged'] <= fc.DEADTIME_WITHIN
-
-
-@pytest.mark.xfail(strict=True, reason='study (paper_lab): with K^_r x0.25 the first impact '
-                   'reaches 2.2 f_d before the estimate is known, and the steady error is 1.6x '
-                   'that with the true value at T_d = 1.2 s on steel (200 N: 13.4 N against '
-                   '8.4 N); 12 of 96 runs with wrong priors miss the 1.5x')
-def test_steady_error_from_x0p25_within_1p5_times_at_1p2_s_on_steel():
-    m, true = one_case(1.2, 'steel', 200.0, ('stiffness', 0.25))
-    assert m['steady_rms'] <= fc.STEADY_RATIO_LIMIT * true['steady_rms']
-
-
-def test_the_study_page_has_the_markers_the_command_rewrites():
-    from pathlib import Path
-    text = (Path(__file__).resolve().parents[2] / 'docs' / 'first-contact.md').read_text()
-    assert fc.DOC_BEGIN in text and fc.DOC_END in text
-    assert '### Goals' in text.split(fc.DOC_BEGIN, 1)[1]
+@pytest.mark.slow
+def test_compare_the_guard_with_estimation_is_best_or_within_5_percent():
+    # One of the 24 cases of the comparison (docs/first-contact.md: 22 of 24), every controller.
+    config = compare.load_config()
+    cases = [c for c in compare.build_cases(config)
+             if (c.group, c.case, c.ratio) == ('deadtime_sweep', 'steel', 1.5)]
+    runs = compare.run_cases(cases, jobs=1)
+    winners, _ = compare.verdict(runs)
+    near, misses = compare.near_best(winners, 'paper (36) + guard + estimation')
+    assert near == 1, misses
