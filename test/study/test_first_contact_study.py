@@ -136,6 +136,15 @@ def test_the_time_to_0p9_f_d_is_never_within_the_limit_of_eq_36(committed):
         == committed['cases']
 
 
+def test_a_soft_prior_still_spikes_and_the_guard_stays_above_the_floor(committed):
+    # "a K^_r set 4x too soft still lets the first impact reach ... f_d"; "the guard is ...x
+    # above that floor"; "for a stiff block, a small target or a long deadtime the floor alone
+    # exceeds 1.5x its time".
+    assert committed['prior_stiffness_x0p25_peak_ratio_max'] > committed['peak_limit']
+    assert min(committed[f't_09_{R}_over_floor']) > 1.0
+    assert committed['floor_exceeds_limit_cases'] > 0
+
+
 @pytest.mark.xfail(strict=True, reason='docs/first-contact.md, "Goals missed": the day the '
                    'results meet one, its prose is wrong')
 @pytest.mark.parametrize('met,of', [
