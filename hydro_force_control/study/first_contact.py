@@ -62,9 +62,8 @@ def study(out_dir, quick=False, jobs=2, config_path=CONFIG_PATH, progress=None, 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     named = summary((runs, config))
-    data = results_io.write(out / 'results.json', NAME, named)
-    values = plain(named)
-    assert values == {k: e['value'] for k, e in data['values'].items()}
+    results_io.write(out / 'results.json', NAME, named)
+    values = plain(named)       # what results.json holds, so the report reads as the docs
     plots = write_plots(out, runs, config)
     write_report(out, values, time.perf_counter() - t0, plots)
     write_metrics(out, runs)

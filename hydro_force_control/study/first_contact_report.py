@@ -126,16 +126,12 @@ def _plain_log_ticks(ax):
     ax.yaxis.set_minor_formatter(FuncFormatter(minor))
 
 
-def plot_forces(results, config, gap, path):
-    """Plot the force of the plotted controllers per (T_d, environment) at one gap."""
-    _save(forces_figure(results, config, gap), path)
-
-
 def forces_figure(results, config, gap):
     """
-    Return the figure of :func:`plot_forces` (not saved; the caller closes it).
+    Return the figure of the force of the plotted controllers per (T_d, environment), one gap.
 
     All panels share the time and force axes, so the deadtimes and blocks compare at a glance.
+    The figures of this module are not saved; the caller saves and closes them.
     """
     plt = pyplot()
     fd = float(config['targets'][0])
@@ -170,13 +166,8 @@ def forces_figure(results, config, gap):
     return fig
 
 
-def plot_estimates(results, config, path):
-    """Plot ``K^_r / K_r`` and ``T^_d / T_tot`` against time from the wrong priors."""
-    _save(estimates_figure(results, config), path)
-
-
 def estimates_figure(results, config):
-    """Return the figure of :func:`plot_estimates` (not saved; the caller closes it)."""
+    """Return the figure of ``K^_r / K_r`` and ``T^_d / T_tot`` from the wrong priors."""
     plt = pyplot()
     rec = config['recommended']
     fd = float(config['targets'][0])
@@ -215,13 +206,8 @@ def estimates_figure(results, config):
     return fig
 
 
-def plot_summary(results, config, path):
-    """Plot peak / f_d of every controller and case, and the time ratio with its floor."""
-    _save(summary_figure(results, config), path)
-
-
 def summary_figure(results, config):
-    """Return the figure of :func:`plot_summary` (not saved; the caller closes it)."""
+    """Return the figure of every peak / f_d, and of the time ratio with its floor."""
     plt = pyplot()
     ids = case_ids(results)
     ctrls = controllers(results)
@@ -264,12 +250,12 @@ def write_plots(out_dir, results, config):
     names = {}
     for gap in config['gaps']:
         name = f'forces_gap_{int(round(1e6 * float(gap)))}um.png'
-        plot_forces(results, config, float(gap), out / name)
+        _save(forces_figure(results, config, float(gap)), out / name)
         names[f'forces {1e3 * float(gap):g} mm'] = name
     if any(c.prior is not None for c, _ in results.values()):
-        plot_estimates(results, config, out / 'estimates.png')
+        _save(estimates_figure(results, config), out / 'estimates.png')
         names['estimates'] = 'estimates.png'
-    plot_summary(results, config, out / 'summary.png')
+    _save(summary_figure(results, config), out / 'summary.png')
     names['summary'] = 'summary.png'
     return names
 

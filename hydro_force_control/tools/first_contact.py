@@ -4,8 +4,9 @@
 ``python -m hydro_force_control.tools.experiments first-contact --out DIR [--quick]
 [--jobs N] [--config FILE] [--preset NAME]`` runs ``study.first_contact`` and writes
 ``DIR/report.md``, ``DIR/metrics.csv``, the plots and ``DIR/results.json``; it prints the goals
-(met / missed). The committed report is ``--out docs/first_contact``; the numbers the docs
-quote are ``make docs`` 's (``tools.docs``, docs/results/first_contact.json).
+(met / missed). The committed report is ``--out docs/first_contact``. The numbers
+docs/first-contact.md quotes are those of docs/results/first_contact.json, which only
+``make docs`` (``tools.docs --study first_contact``) writes.
 """
 
 import argparse
