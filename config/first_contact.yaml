@@ -1,6 +1,6 @@
 # First-contact study (docs/first-contact.md):
-#   python -m hydro_force_control.tools.experiments first-contact --out docs/first_contact \
-#       --doc docs/first-contact.md
+#   python -m hydro_force_control.tools.experiments first-contact --out docs/first_contact
+#   (make docs quotes its results.json: docs/results/first_contact.json)
 # Every controller on every case; one step from 0 to the first target at start_time, held to
 # the end of the run. T^_d = T_d (the software deadtime, the paper's convention) and
 # K^_r = the environment's stiffness, unless a prior error is applied.
