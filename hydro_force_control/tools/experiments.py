@@ -33,6 +33,9 @@ def main(argv=None):
         return first_contact.main(argv[1:])
     if argv[:1] == ['calibrate']:
         return calibrate.main(argv[1:])
+    if argv[:1] == ['identify-goals']:
+        from hydro_force_control.tools.identify_goals import main as identify_goals
+        return identify_goals(argv[1:])
     parser = argparse.ArgumentParser(
         prog='experiments', description='Run the paper experiments E0-E5 in simulation '
         '(or "experiments compare -h", "experiments calibrate -h", '

@@ -16,7 +16,7 @@ from hydro_force_control.ros.parameters import controller_specs, dataclass_specs
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.study import identify as sid
+from hydro_force_control.identification import identify, RunData
 from hydro_force_control.tools import identify as tool
 import numpy as np
 import pytest
@@ -121,7 +121,7 @@ def test_identify_writes_a_loadable_controller_file_and_a_report(bag, run, tmp_p
     assert 'controller.yaml' in capsys.readouterr().out
     values = storage.load_params_files([out / 'controller.yaml'])
     config = replay.replay_config(values)   # as the node and bag replay load it
-    expected = sid.identify(sid.RunData.from_trace(trace, scenario))
+    expected = identify(RunData.from_trace(trace, scenario))
     assert config.controller == expected.controller and config.actuator == expected.actuator
     assert values['algorithm'] == 'paper' and 'lockstep' not in values
     assert all(math.isnan(v) for k, v in values.items() if k.startswith('identify.'))
@@ -140,8 +140,8 @@ def test_the_sensor_topics_alone_give_the_same_identification(run, tmp_path, cap
     scenario, trace = run
     path = write_bag(tmp_path / 'sensors', scenario, trace, state=False)
     data, _, _ = tool.run_data(path)
-    ident = sid.identify(data)
-    reference = sid.identify(sid.RunData.from_trace(trace, scenario))
+    ident = identify(data)
+    reference = identify(RunData.from_trace(trace, scenario))
     # The command of cycle k is seen with the sensors of cycle k: the same numbers.
     assert ident.deadtime.value == pytest.approx(reference.deadtime.value, abs=0.011)
     assert ident.stiffness.value == pytest.approx(reference.stiffness.value, rel=0.01)
@@ -183,6 +183,18 @@ def test_bags_that_cannot_be_identified_get_one_line_saying_what_to_record(
     (full / 'x').write_text('x')
     assert 'not empty' in one_line_error(capsys, [str(cut), '--out', str(full)])
     assert not (tmp_path / 'o').exists()      # nothing half-written
+
+
+def test_the_report_lists_the_estimates_and_the_plots_exist(run, tmp_path):
+    scenario, trace = run
+    data = RunData.from_trace(trace, scenario)
+    ident = identify(data)
+    images = tool.plot_identification(ident, data, tmp_path)
+    assert all((tmp_path / name).stat().st_size > 1000 for name in images)
+    text = tool.report_markdown(ident, data, images)
+    assert f'{ident.deadtime.value:.4g}' in text and f'{ident.proxy_viscosity:.4g}' in text
+    assert f'{ident.stiffness.value:.4g}' in text and 'not identifiable' in text
+    assert all(f'({name})' in text for name in images)
 
 
 def test_the_cli_refuses_missing_arguments_in_one_line(capsys):

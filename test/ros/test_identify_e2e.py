@@ -17,6 +17,7 @@ import sys
 from hydro_force_control.bag import replay, storage
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.identification import identify, RunData
 from hydro_force_control.study import identify as sid
 from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.target import TargetProfile
@@ -49,7 +50,7 @@ def test_identify_recipe_end_to_end_in_lockstep(tmp_path):
     assert 'controller.yaml' in printed and (out / 'report.md').is_file()
     values = storage.load_params_files([out / 'controller.yaml'])
     config = replay.replay_config(values)
-    offline = sid.identify(sid.RunData.from_trace(simulate(scenario), scenario))
+    offline = identify(RunData.from_trace(simulate(scenario), scenario))
     c = config.controller
     assert c.estimated_deadtime == pytest.approx(offline.deadtime.value, rel=1e-6)
     assert c.estimated_stiffness == pytest.approx(offline.stiffness.value, rel=1e-6)
