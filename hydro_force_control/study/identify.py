@@ -284,6 +284,10 @@ TABLE_COLUMNS = (
 )
 
 
+#: The columns that are counts (the metrics give them as floats).
+COUNTS = ('contact_losses', 'contact_losses_true', 'contact_losses_sheet')
+
+
 def doc_run(jobs=2, plants=20, seed=0):
     """Return the goals over ``plants`` random plants of ``seed`` (what the docs quote)."""
     return {'seed': seed, 'results': evaluate_random_plants(plants, seed, jobs=jobs)}
@@ -295,15 +299,19 @@ def _row(r):
     percent = {'air_pct': 'air_fraction', 'deadtime_error_pct': 'deadtime_error',
                'stiffness_error_pct': 'stiffness_error', 'flow_error_max_pct': 'flow_error_max'}
     source = dict(percent, overshoot_sheet_pct='overshoot_sheet')
-    return {name: (100.0 if name in percent else 1.0) * r[source.get(name, name)]
-            for name, _, _ in TABLE_COLUMNS}
+    row = {name: (100.0 if name in percent else 1.0) * r[source.get(name, name)]
+           for name, _, _ in TABLE_COLUMNS}
+    for name in COUNTS:
+        row[name] = int(r[name])
+    return row
 
 
 def summary(run):
     """
     Return the named results of :func:`doc_run` (``{key: Value}``).
 
-    ``run``: ``{'seed': seed, 'results': [evaluate_plant(...) of each plant]}``. The worst plant is the one of the largest steady-error ratio, the best the smallest.
+    ``run``: ``{'seed': seed, 'results': [evaluate_plant(...) of each plant]}``. The worst
+    plant is the one of the largest steady-error ratio, the best the smallest.
     """
     res = run['results']
     n = len(res)
@@ -324,6 +332,7 @@ def summary(run):
     kept = [r['steady_rms_sheet'] for r in res if r['contact_losses_sheet'] == 0]
     same = [i for i, x in enumerate(ratios) if abs(x - 1.0) < SAME_RATIO]
     rw, rb = res[w], res[b]
+    small_retract = max(u for u in FLOW_CHECK if u < 0.0)
     out = {
         'plants': Value(n, '', 'random plants evaluated'),
         'seed': Value(run['seed'], '', 'seed of the random plants'),
@@ -352,9 +361,9 @@ def summary(run):
         'same_steady_error_rms_max': Value(max((res[i]['steady_rms'] for i in same),
                                                default=None), 'N',
                                            'largest steady RMS error of those plants'),
-        'contact_losses': Value(sum(r['contact_losses'] for r in res), '',
+        'contact_losses': Value(sum(int(r['contact_losses']) for r in res), '',
                                 'contact losses of the identified controllers, all plants'),
-        'contact_losses_true': Value(sum(r['contact_losses_true'] for r in res), '',
+        'contact_losses_true': Value(sum(int(r['contact_losses_true']) for r in res), '',
                                      'contact losses given the true values, all plants'),
         'run_duration_range': Value([min(r['run_duration'] for r in res),
                                      max(r['run_duration'] for r in res)], 's',
@@ -376,6 +385,11 @@ def summary(run):
         'worst_air_pct': Value(100 * rw['air_fraction'], '%', 'its entrained air'),
         'worst_proxy_viscosity': Value(rw['proxy_viscosity'], 'N s/m',
                                        'B_x of its identified controller'),
+        'worst_retract_opening': Value(small_retract, '',
+                                       'the smallest retracting opening of FLOW_CHECK'),
+        'worst_retract_flow_low_pct': Value(-100 * rw['flow_errors'][small_retract], '%',
+                                            'how far its identified flow is below the '
+                                            "plant's there (negative: above)"),
         'worst_flow_errors_pct': Value([100 * rw['flow_errors'][u] for u in FLOW_CHECK], '%',
                                        'its flow errors at flow_check_openings'),
         'flow_check_openings': Value(list(FLOW_CHECK), '',
@@ -392,7 +406,7 @@ def summary(run):
         'sheet_contact_loss_plants': Value(len(losing), '',
                                            'plants where the data-sheet controller loses contact'),
         'sheet_contact_loss_plant_ids': Value(losing, '', 'those plants'),
-        'sheet_contact_losses': Value([res[i]['contact_losses_sheet'] for i in losing], '',
+        'sheet_contact_losses': Value([int(res[i]['contact_losses_sheet']) for i in losing], '',
                                       'their contact losses'),
         'sheet_steady_rms_range': Value([min(kept), max(kept)] if kept else None, 'N',
                                         'data-sheet steady RMS error on the other plants'),

@@ -35,7 +35,7 @@ import tempfile
 
 from hydro_force_control.bag import BagError
 from hydro_force_control.hydraulics import QuasiStaticModel
-from hydro_force_control.identification import (identify, IdentificationError, model_speed,
+from hydro_force_control.identification import (IdentificationError, identify, model_speed,
                                                 RunData, sequence_lag)
 from hydro_force_control.identified_controller import (controller_values, params_file_text,
                                                        PHASE_MARGIN_DEG)

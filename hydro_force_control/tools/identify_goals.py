@@ -2,10 +2,10 @@
 ``experiments identify-goals``: the identification goals over random simulated plants.
 
 ``experiments identify-goals --plants 20 --seed 0 --jobs 2 --out DIR`` runs the study
-:mod:`hydro_force_control.study.identify` (each plant: the identification run, ``identify``, the
-truths and three closed loops; about a minute on two cores for 20 plants), prints the summary
-line and the per-plant table, and writes them to ``DIR/report.md`` with the named results as
-``DIR/results.json`` (``study.results``). docs/identify.md quotes the committed
+:mod:`hydro_force_control.study.identify` (each plant: the identification run, ``identify``,
+the truths and three closed loops), prints the summary line and the per-plant table, and
+writes them to ``DIR/report.md`` with the named results as ``DIR/results.json``
+(``study.results``). docs/identify.md quotes the committed
 ``docs/results/identify.json`` of the same command (``make docs`` writes it).
 """
 

@@ -12,11 +12,11 @@ from pathlib import Path
 
 from hydro_force_control.bag import replay, storage
 from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.identification import identify, RunData
 from hydro_force_control.ros.parameters import controller_specs, dataclass_specs
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.identification import identify, RunData
 from hydro_force_control.tools import identify as tool
 import numpy as np
 import pytest

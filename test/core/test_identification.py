@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 
 from hydro_force_control import analysis
-from hydro_force_control.identification import (identify, IdentificationError, RunData,
+from hydro_force_control.identification import (IdentificationError, identify, RunData,
                                                 sequence_lag)
 from hydro_force_control.identified_controller import (controller_values, params_file_text,
                                                        PHASE_MARGIN_DEG)

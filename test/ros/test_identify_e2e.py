@@ -15,9 +15,9 @@ import subprocess
 import sys
 
 from hydro_force_control.bag import replay, storage
+from hydro_force_control.identification import identify, RunData
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.identification import identify, RunData
 from hydro_force_control.study import identify as sid
 from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.target import TargetProfile

@@ -9,6 +9,7 @@ the study's ``summary``, the verdicts docs/identify.md states about the committe
 per session by ``results.run_study('identify')``.
 """
 
+import json
 import math
 
 from hydro_force_control.sim.plant import PlantParams
@@ -115,6 +116,29 @@ def test_the_summary_of_no_plant_is_refused():
         sid.summary({'seed': 0, 'results': []})
 
 
+def test_the_command_writes_the_report_and_the_results_it_prints(
+        corners, monkeypatch, capsys, tmp_path):
+    # The command's own wiring, on the corners' runs (no new simulation).
+    calls = []
+
+    def fake_run(jobs, plants, seed):
+        calls.append((jobs, plants, seed))
+        return {'seed': seed, 'results': list(corners.values())}
+
+    monkeypatch.setattr(sid, 'doc_run', fake_run)
+    out = tmp_path / 'goals'
+    assert identify_goals.main(['--plants', '2', '--seed', '7', '--jobs', '2',
+                                '--out', str(out)]) == 0
+    assert calls == [(2, 2, 7)]
+    printed = capsys.readouterr().out
+    data = json.loads((out / 'results.json').read_text())
+    assert data['study'] == 'identify' and data['values']['plants']['value'] == 2
+    assert data['values']['seed']['value'] == 7
+    block = sid.goal_block({k: e['value'] for k, e in data['values'].items()})
+    assert printed.strip() == block.strip()
+    assert block in (out / 'report.md').read_text()
+
+
 def test_the_command_refuses_bad_counts_in_one_line(capsys, tmp_path):
     assert identify_goals.main(['--plants', '0', '--out', str(tmp_path / 'o')]) == 2
     err = capsys.readouterr().err
@@ -145,13 +169,11 @@ def test_the_committed_results_support_the_verdicts_of_the_docs(committed):
     assert v['best_steady_ratio'] < 1.0 and best['settling_time_true'] is None
     assert v['best_deadtime_error_pct'] > 0.0
     # "Plant <worst> misses the goal ... neither loop has settled after 10 s; the identified
-    # flow at small retracting openings is low"
+    # flow at the smallest retracting opening checked is ... % low"
     worst = rows[v['worst_plant']]
     assert v['steady_ratio_max'] > v['goal_steady_ratio']
     assert worst['settling_time'] is None and worst['settling_time_true'] is None
-    errors = v['worst_flow_errors_pct']
-    largest = max(range(len(errors)), key=lambda i: abs(errors[i]))
-    assert v['flow_check_openings'][largest] < 0.0 and errors[largest] < 0.0
+    assert v['worst_retract_flow_low_pct'] > 0.0
     # "where the data-sheet controller overshoots by more than 100 % on ... loses contact on
     # ... and its steady RMS error is ... on the others"
     assert v['sheet_contact_loss_plants'] >= 1 and v['sheet_overshoot_plants'] >= 1
