@@ -182,8 +182,9 @@ def test_the_committed_results_support_the_verdicts_of_the_docs(committed):
 # ---------------------------------------------------------------- the 20 plants (slow)
 @pytest.fixture(scope='module')
 def random_plants():
-    # The study the docs quote, once per session (make docs-check shares the run).
-    return results.run_study('identify')['results']
+    # The study the docs quote, once per session: results.fresh_data (make docs-check) calls
+    # run_study(name, 2), and functools.cache keys run_study('identify') apart from that.
+    return results.run_study('identify', 2)['results']
 
 
 @pytest.mark.slow
