@@ -1,7 +1,7 @@
 """
 The identification run as a control algorithm: ``'identify'`` in the registry.
 
-A short, guarded excitation that ``identify`` (``study/identify.py``) fits the actuator model
+A short, guarded excitation that ``identify`` (``identification.py``) fits the actuator model
 to. It runs on the controller node like any algorithm (a rig has no ``simulate()``), so the
 same run works in ``simulate()``, ``bringup`` (real time or lockstep), ``ros2 launch`` on a rig
 and bag replay. Time is the count of control periods since activation (``reset``).

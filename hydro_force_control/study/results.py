@@ -172,17 +172,27 @@ def load_data(name, root=None):
     return data
 
 
-@functools.cache
 def run_study(name, jobs=2):
     """Run study ``name`` once per process (cached) and return its raw result."""
+    # One cache key per (name, jobs) however the call spells them: functools.cache keys
+    # run_study('x') and run_study('x', 2) apart, which would run a study twice.
+    return _run_study(name, int(jobs))
+
+
+@functools.cache
+def _run_study(name, jobs):
     study = STUDIES[name]
     run, _ = study.functions()
     return run(jobs, **study.kwargs)
 
 
-@functools.cache
 def fresh_data(name, jobs=2):
     """Return the JSON document study ``name`` computes now (cached per process)."""
+    return _fresh_data(name, int(jobs))
+
+
+@functools.cache
+def _fresh_data(name, jobs):
     _, summary = STUDIES[name].functions()
     return to_data(name, summary(run_study(name, jobs)))
 

@@ -1,12 +1,11 @@
 """
-``experiments``: the paper's experiments E0-E5 in simulation, ``compare`` and ``calibrate``.
+``experiments``: the paper's experiments E0-E5 in simulation, and the other studies' commands.
 
 ``python -m hydro_force_control.tools.experiments all --out DIR`` (console script
-``experiments``) writes one plot per experiment, the metrics tables, ``report.md`` and (when every
-experiment ran) ``scorecard.md``, the paper's claims with what was measured;
-``experiments compare ...`` runs the controller comparison (``study.compare``),
-``experiments calibrate ...`` the plant calibration search (``study.calibrate``) and
-``experiments first-contact ...`` the first-contact study (``study.first_contact``).
+``experiments``) writes one plot per experiment, the metrics tables, ``report.md``, the study's
+named results ``results.json`` and (when every experiment ran) ``scorecard.md``, the paper's
+claims with what was measured. ``experiments NAME ...`` runs the study command of
+:data:`SUBCOMMANDS` (each its own module in ``tools/``, with its own ``--help``).
 """
 
 import argparse
@@ -22,23 +21,24 @@ from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_pa
 from hydro_force_control.study.scorecard import score, summary, write_scorecard
 from hydro_force_control.text import one_of
 
+#: ``experiments NAME ...`` -> the tools module whose ``main(argv)`` runs that study's command.
+SUBCOMMANDS = {
+    'compare': 'hydro_force_control.tools.compare',
+    'first-contact': 'hydro_force_control.tools.first_contact',
+    'calibrate': 'hydro_force_control.tools.calibrate',
+    'identify-goals': 'hydro_force_control.tools.identify_goals',
+}
+
 
 def main(argv=None):
     """Run the selected experiments; return 0, or 2 with a one-line error on bad input."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ['compare']:
-        from hydro_force_control.tools.compare import main as compare_main
-        return compare_main(argv[1:])
-    if argv[:1] == ['first-contact']:
-        from hydro_force_control.tools.first_contact import main as first_contact_main
-        return first_contact_main(argv[1:])
-    if argv[:1] == ['calibrate']:
-        from hydro_force_control.tools.calibrate import main as calibrate_main
-        return calibrate_main(argv[1:])
+    if argv[:1] and argv[0] in SUBCOMMANDS:
+        import importlib
+        return importlib.import_module(SUBCOMMANDS[argv[0]]).main(argv[1:])
     parser = argparse.ArgumentParser(
-        prog='experiments', description='Run the paper experiments E0-E5 in simulation '
-        '(or "experiments compare -h", "experiments calibrate -h", '
-        '"experiments first-contact -h").')
+        prog='experiments', description='Run the paper experiments E0-E5 in simulation (or '
+        + ', '.join(f'"experiments {name} -h"' for name in SUBCOMMANDS) + ').')
     parser.add_argument('ids', nargs='*', default=['all'],
                         help='experiment ids (E0 .. E5) or "all" (default)')
     parser.add_argument('--out', default='out/experiments', help='output directory')

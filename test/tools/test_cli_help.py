@@ -9,10 +9,8 @@ declares.
 
 import ast
 import contextlib
-import inspect
 import io
 from pathlib import Path
-import re
 import sys
 import xml.etree.ElementTree as ElementTree
 
@@ -23,9 +21,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_experiments_help_names_every_subcommand():
-    dispatched = set(re.findall(r"argv\[:1\] == \['([\w-]+)'\]",
-                                inspect.getsource(experiments.main)))
-    assert dispatched == {'compare', 'calibrate', 'first-contact'}, dispatched
+    dispatched = set(experiments.SUBCOMMANDS)
+    assert dispatched == {'compare', 'calibrate', 'first-contact', 'identify-goals'}, dispatched
     out = io.StringIO()
     with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
         experiments.main(['--help'])

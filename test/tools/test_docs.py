@@ -164,3 +164,20 @@ def test_a_malformed_results_file_is_one_clear_error(tmp_path):
     path.unlink()
     with pytest.raises(ValueError, match='missing'):
         results.load('tune', tmp_path)
+
+
+def test_run_study_runs_a_study_once_however_it_is_called(monkeypatch):
+    # run_study('x') and run_study('x', 2) must share one run (the slow tests and docs-check
+    # call it both ways in one session).
+    calls = []
+    monkeypatch.setitem(results.STUDIES, 'tune', results.Study(
+        'tune', 'hydro_force_control.study.tuning'))
+    results._run_study.cache_clear()
+    import hydro_force_control.study.tuning as tuning
+    monkeypatch.setattr(tuning, 'doc_run', lambda jobs: calls.append(jobs) or {'n': len(calls)})
+    try:
+        assert results.run_study('tune') is results.run_study('tune', 2)
+        assert results.run_study('tune', jobs=2) is results.run_study('tune')
+        assert calls == [2]
+    finally:
+        results._run_study.cache_clear()
