@@ -1,12 +1,15 @@
 """
-The paper's experiments E0-E5 as offline simulations, with a metrics table, report and plots.
+The paper's experiments E0-E5 as offline simulations: runs, metrics table, report, results.
 
 ``experiments [E0 .. E5 | all] --out DIR`` (``hydro_force_control.tools.experiments``) runs
 the experiment files in ``config/scenarios`` (each a base ``scenario`` plus ``runs`` that
-override it), prints a metrics table, and writes ``DIR/report.md`` and ``DIR/<id>.png`` in the
-style of the paper's figures: force and target, position, proxy velocity before/after the
-stabilizer, and the energy ``V*_RE`` against ``V_D`` (for the 300 s chirp of E5: the force
-envelope per cycle, zoomed windows at the table's frequencies, and gain and phase per cycle).
+override it), prints a metrics table, and writes ``DIR/report.md`` and one plot per experiment
+(``study.experiment_plots``); ``all`` also writes the scorecard (``study.scorecard``) and the
+named results as ``DIR/results.json``.
+
+The study ``experiments`` (``experiments_ideal``: the same on the ``ideal`` preset) of
+``study.results`` is :func:`doc_run` (E0-E5 and the scorecard) and :func:`summary` (the numbers
+the docs quote, with units); :data:`DOC_BLOCKS` renders the scorecard's table from them.
 """
 
 from concurrent.futures import ProcessPoolExecutor
@@ -16,15 +19,15 @@ from pathlib import Path
 import time
 from typing import Tuple
 
-from hydro_force_control.plotting import pyplot
 from hydro_force_control.resources import scenario_dir
 from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
+from hydro_force_control.study import scorecard
 from hydro_force_control.study.metrics import evaluate
+from hydro_force_control.study.results import Value
 from hydro_force_control.text import markdown_table
 from hydro_force_control.yamlio import load_yaml
-import numpy as np
 
 EXPERIMENT_IDS = ('E0', 'E1', 'E2', 'E3', 'E4', 'E5')
 
@@ -204,300 +207,221 @@ def write_report(out_dir, experiments_results, wall_time, preset='paper_lab', sc
     (out_dir / 'report.md').write_text('\n'.join(lines))
 
 
-# ---------------------------------------------------------------- plots
-def plot_experiment(experiment, results, path):
-    """Draw the experiment (:func:`experiment_figure`) and save it as a PNG at ``path``."""
-    plt = pyplot()
-    fig = experiment_figure(experiment, results)
-    try:
-        fig.savefig(path, dpi=90)
-    finally:
-        plt.close(fig)
-
-
-def experiment_figure(experiment, results):
+# ---------------------------------------------------------------- the study
+@dataclass
+class ExperimentsResult:
     """
-    Return the experiment's matplotlib Figure in the style of the paper's figures (not saved).
+    The experiments run on one plant preset, and the scorecard's readings of them.
 
-    Open-loop runs (E0) show the command and the plant velocity with the motion onset; step
-    targets (E1-E4) force, position, proxy velocity and energy per run (or per deadtime when
-    there are many runs); the chirp (E5) the per-cycle force envelope, zoomed windows at
-    :data:`CHIRP_FREQUENCIES`, and the gain and phase per cycle. Within a figure the force axes
-    share one scale, and so do the time axes of runs that span the same time. The caller
-    closes the figure (``pyplot().close(fig)``).
+    ``done``: ``[(Experiment, [RunResult, ...]), ...]`` in the order run; ``claims``: the
+    :class:`~hydro_force_control.study.scorecard.ClaimResult` list, empty unless every
+    experiment of :data:`EXPERIMENT_IDS` ran (the claims compare experiments with each other);
+    ``wall_time``: seconds the runs took.
     """
-    plt = pyplot()
-    if all(r.scenario.command is not None for r in results):
-        fig = _onset_figure(plt, results)
-    elif results[0].scenario.target.kind == 'chirp':
-        fig = _chirp_figure(plt, results)
-    else:
-        fig = _steps_figure(plt, results)
-    fig.suptitle(f'{experiment.id}: {experiment.title}', fontsize=10)
-    return fig
+
+    preset: str
+    done: list
+    claims: list
+    wall_time: float = 0.0
+
+    @property
+    def ran(self):
+        """Return ``{experiment id: [RunResult, ...]}``."""
+        return {e.id: results for e, results in self.done}
+
+    @property
+    def complete(self):
+        """Return True when every experiment E0-E5 ran (the scorecard is there)."""
+        return set(self.ran) == set(EXPERIMENT_IDS)
 
 
-def _command_steps(trace):
-    # The samples where the open-loop command steps to a non-zero level: the steps that
-    # metrics.onset_delays measures the delays from, found the same way.
-    u = trace.u_cmd
-    return np.nonzero((u[1:] != u[:-1]) & (u[1:] != 0.0))[0] + 1
+def load_experiments(ids=EXPERIMENT_IDS, preset=None):
+    """Return the experiments ``ids``, on plant preset ``preset`` (None: their files')."""
+    experiments = [load_experiment(experiment_path(i)) for i in ids]
+    if preset is not None:
+        experiments = [with_plant_preset(e, preset) for e in experiments]
+    return experiments
 
 
-def _onset_figure(plt, results):
-    fig, axes = plt.subplots(2, len(results), figsize=(4.5 * len(results), 5.0),
-                             squeeze=False, sharex=True, layout='constrained')
-    for col, r in enumerate(results):
-        tr = r.trace
-        ax_u, ax_v = axes[0, col], axes[1, col]
-        ax_u.plot(tr.t, tr.u_cmd, 'k', lw=1, label='u')
-        ax_u.set_title(r.label, fontsize=9)
-        ax_u.set_ylabel('valve command u (1)')
-        ax_v.plot(tr.t, 1e3 * tr.velocity, 'b', lw=1, label='v (plant)')
-        ax_v.set_ylabel('velocity (mm/s)')
-        ax_v.set_xlabel('t (s)')
-        steps = _command_steps(tr)
-        for k, d in zip(steps, r.metrics['onset_delays']):
-            t_step = float(tr.t[k])
-            for ax in (ax_u, ax_v):
-                ax.axvline(t_step, color='0.5', ls=':', lw=0.8,
-                           label=f'command step {t_step:.2f} s' if ax is ax_v else None)
-            if math.isnan(d):
-                ax_v.plot([], [], ' ', label='no motion onset')
-            else:
-                ax_v.axvline(t_step + d, color='tab:red', lw=0.8,
-                             label=f'motion onset {t_step + d:.3f} s (+{1e3 * d:.0f} ms)')
-        ax_v.legend(fontsize=7, loc='center right')
-        if len(steps):
-            ax_v.set_xlim(float(tr.t[steps[0]]) - 0.1, float(tr.t[steps[-1]]) + 0.3)
-    return fig
+def collect(done, preset=None, wall_time=0.0):
+    """Return the :class:`ExperimentsResult` of ``done``, scored when every experiment ran."""
+    result = ExperimentsResult(preset or 'paper_lab', list(done), [], wall_time)
+    if result.complete:
+        result.claims = scorecard.score(result.ran)
+    return result
 
 
-def _shared_time_span(results):
-    return len({(round(float(r.trace.t[0]), 6), round(float(r.trace.t[-1]), 6))
-                for r in results}) == 1
+def doc_run(jobs=2, preset=None):
+    """Run E0-E5 (``experiments all [--preset PRESET]``, no files written) and score them."""
+    t0 = time.perf_counter()
+    done = [(e, run_experiment(e, jobs=jobs)) for e in load_experiments(preset=preset)]
+    return collect(done, preset, time.perf_counter() - t0)
 
 
-def _share_rows(axes, rows):
-    # One scale per row across the columns: the first column's axis carries the tick labels.
-    for row in rows:
-        for ax in axes[row, 1:]:
-            ax.sharey(axes[row, 0])
-            ax.tick_params(labelleft=False)
+#: The study of ``study.results`` each preset's ``experiments all`` stands for.
+STUDY_OF_PRESET = {'paper_lab': 'experiments', 'ideal': 'experiments_ideal'}
+#: E5's chirp frequencies (Hz) the summary reads the gain and phase at: the table's and 0.2 Hz,
+#: the upper end of the band of claim E5(b).
+SUMMARY_CHIRP_FREQUENCIES = (0.125, 0.2, 0.25, 0.4)
+E2_LABELS = {f'td_{tag}_bx_{bx}': f'Td={td} Bx={bx}'
+             for td, tag in (('0.3', '0p3'), ('0.6', '0p6')) for bx in ('1e4', '5e4', '1e5')}
+E3_LABELS = {'td_0p3_no_stabilizer': 'Td=0.3 no stabilizer', 'td_0p3': 'Td=0.3',
+             'td_0p6': 'Td=0.6', 'td_1p2': 'Td=1.2', 'td_0p6_steel': 'Td=0.6 steel'}
+E5_LABELS = {'e5a': scorecard.E5A, 'e5b': scorecard.E5B}
 
 
-def _velocity_bounds(ax, scenario):
-    # Dotted lines at the stabilizer's bounds v_N and v_P (eq. 36c) when it is on; the axis
-    # spans 2.5 times the larger bound either way, so the columns compare.
-    c = scenario.controller
-    if c.stabilizer_enabled:
-        for value in (c.velocity_bound_min, c.velocity_bound_max):
-            ax.axhline(1e3 * value, color='0.4', ls=':', lw=0.7)
-    vmax = 1e3 * max(abs(c.velocity_bound_min), c.velocity_bound_max)
-    ax.set_ylim(-2.5 * vmax, 2.5 * vmax)
+def _tag(x):
+    """Return a seconds value as a key fragment: 0.3 -> '0p3', 0.125 -> '0p125'."""
+    return f'{x:g}'.replace('.', 'p')
 
 
-def _label_prefix(labels):
-    # The words all labels of a group start with (e.g. 'Td=0.3 '), left out of its legend.
-    prefix = labels[0]
-    for label in labels[1:]:
-        while not label.startswith(prefix):
-            prefix = prefix[:-1]
-    return prefix[:prefix.rfind(' ') + 1] if len(labels) > 1 else ''
+def _nearest_cycle(cycles, freq):
+    return min(cycles, key=lambda c: abs(c['frequency'] - freq))
 
 
-def _steps_figure(plt, results):
-    overlay = len(results) > 6
-    if overlay:
-        groups = {}
-        for r in results:
-            groups.setdefault(r.scenario.deadtime, []).append(r)
-        columns = list(groups.values())
-    else:
-        columns = [[r] for r in results]
-    fig, axes = plt.subplots(4, len(columns), figsize=(4.0 * len(columns) + 1.0, 9.4),
-                             squeeze=False, sharex=True if _shared_time_span(results) else 'col',
-                             layout='constrained')
-    # Force, proxy velocity and energy mean the same in every column: one scale per row, so
-    # the columns compare at a glance. Position keeps its own axis per column: where the rod
-    # stands depends on each environment's contact point and stiffness.
-    _share_rows(axes, (0, 2, 3))
-    lw = 0.8
-    for col, group in enumerate(columns):
-        ax_f, ax_p, ax_v, ax_e = axes[:, col]
-        prefix = _label_prefix([r.label for r in group]) if overlay else ''
-        for r in group:
-            tr = r.trace
-            ax_f.plot(tr.t, tr.f, lw=lw, label=r.label[len(prefix):] if overlay else 'f')
-            ax_p.plot(tr.t, 1e3 * tr.position, lw=lw)
-            if overlay:
-                ax_v.plot(tr.t, 1e3 * tr.v_x, lw=lw)
-                ax_e.plot(tr.t, tr.V_RE, lw=lw)
-            else:
-                ax_v.plot(tr.t, 1e3 * tr.v_x_raw, color='tab:green', lw=lw, label='v_x (13a)')
-                ax_v.plot(tr.t, 1e3 * tr.v_x, color='tab:blue', lw=lw, label='v_x projected')
-                ax_v.plot(tr.t, 1e3 * tr.velocity, color='0.5', lw=0.6, label='v (plant)')
-                ax_e.plot(tr.t, tr.V_RE, color='tab:blue', lw=lw, label='V*_RE')
-                ax_e.plot(tr.t, tr.V_D, color='tab:red', lw=lw, label='V_D')
-        ax_f.plot(group[0].trace.t, group[0].trace.f_d, 'k--', lw=0.8, label='f_d')
-        _velocity_bounds(ax_v, group[0].scenario)
-        bounds = (' (dotted: v_N, v_P)' if group[0].scenario.controller.stabilizer_enabled
-                  else '')
-        ax_e.set_ylim(-0.2, 1.2)
-        ax_e.set_xlabel('t (s)')
-        ax_p.set_ylabel('position (mm)')
-        if overlay:
-            # Many runs: the legend goes above the axes (inside it would hide the curves),
-            # titled with what the column's runs have in common.
-            title = f'T_d = {group[0].scenario.deadtime:g} s'
-            ax_f.legend(fontsize=6, ncol=4, loc='lower left', bbox_to_anchor=(0.0, 1.02, 1.0, 0.2),
-                        mode='expand', borderaxespad=0.0, title=title, title_fontsize=8)
-            ax_v.set_title('proxy velocity v_x' + bounds, fontsize=7)
-            ax_e.set_title('energy V*_RE', fontsize=7)
-        else:
-            ax_f.set_title(group[0].label, fontsize=9)
-            ax_f.legend(fontsize=6, loc='upper left')
-            ax_v.legend(fontsize=6, loc='upper right', title=bounds.strip(' ()') or None,
-                        title_fontsize=6)
-            ax_e.legend(fontsize=6, loc='upper right')
-    axes[0, 0].set_ylabel('force (N)')
-    axes[2, 0].set_ylabel('velocity (mm/s)')
-    axes[3, 0].set_ylabel('energy (J)')
-    return fig
+def summary(result):
+    """
+    Return the named results of an :class:`ExperimentsResult` of every experiment.
 
+    The scorecard (``claims_held`` of ``claims_total``, the failing ids, and ``claims``: one row
+    per claim with its reading, what was measured, whether it holds and its margin) and, per
+    experiment, the numbers the docs quote, keyed ``<experiment>_<run>_<quantity>``: runs
+    ``u_minus``/``u_plus`` (E0), ``rubber``/``steel`` (E1), ``td_0p3_bx_1e4`` (E2),
+    ``td_0p6_steel`` (E3), ``td_0p3_est_0p1`` (E4), ``e5a``/``e5b`` (E5). A quantity that does
+    not exist (a plateau that never settles) is None. Raises ``ValueError`` unless every
+    experiment ran.
+    """
+    if not result.complete:
+        raise ValueError('the summary of the experiments needs every one of '
+                         f'{", ".join(EXPERIMENT_IDS)}; ran: {", ".join(result.ran) or "none"}')
+    runs = scorecard.Runs(result.ran)
+    out = {}
 
-def _cycles(trace, target):
-    # (start, period, mask of the samples) per chirp cycle the trace covers.
-    out = []
-    for start, period in zip(target.cycle_starts, target.cycle_periods):
-        mask = (trace.t >= start - 1e-9) & (trace.t < start + period - 1e-9)
-        if mask.any():
-            out.append((start, period, mask))
+    def put(key, value, unit, what):
+        out[key] = Value(value, unit, what)
+
+    held = [c for c in result.claims if c.holds]
+    put('claims_held', len(held), '', f'claims of the scorecard that hold on {result.preset}')
+    put('claims_total', len(result.claims), '', 'claims of the scorecard')
+    put('claims_failing', [c.claim.id for c in result.claims if not c.holds], '',
+        'the ids of the claims that do not hold')
+    put('claims', [{'claim': c.claim.id, 'reading': c.claim.reading,
+                    'measured': c.reading.measured, 'holds': c.holds,
+                    'margin': c.reading.margin} for c in result.claims], '',
+        'per claim: the reading tested, what was measured, whether it holds, signed margin')
+    _e0_e1(runs, put)
+    _e2_e3(runs, put)
+    _e4_e5(runs, put)
     return out
 
 
-def chirp_zoom_windows(target):
-    """
-    Return the E5 plot's zoom windows: ``(frequency (Hz), t0 (s), t1 (s))`` per entry.
+def _e0_e1(runs, put):
+    for tag, label in (('u_minus', 'u=-1'), ('u_plus', 'u=+1')):
+        delays = runs.metrics('E0', label)['onset_delays']
+        put(f'e0_{tag}_onset_delay', delays[0] if delays else math.nan, 's',
+            f'E0 {label}: motion onset after the command step')
+    for env in ('rubber', 'steel'):
+        m = runs.metrics('E1', env)
+        put(f'e1_{env}_contact_losses', m['contact_losses'], '', f'E1 {env}: contact losses')
+        put(f'e1_{env}_settling_time_max', m['settling_time_max'], 's',
+            f'E1 {env}: longest settling time of any plateau (None: one never settles)')
+        put(f'e1_{env}_settling_times', scorecard.settling_times(runs, 'E1', env), 's',
+            f'E1 {env}: settling time of each 500 N step')
+        put(f'e1_{env}_steady_rms_max', m['steady_rms_max'], 'N',
+            f'E1 {env}: largest steady RMS error of a plateau')
+        put(f'e1_{env}_oscillation_max', m['oscillation_max'], 'N',
+            f'E1 {env}: largest steady oscillation (half peak-to-peak)')
+        put(f'e1_{env}_oscillation_frequency', m['frequency'], 'Hz',
+            f'E1 {env}: frequency of the plateau that oscillates most')
+        put(f'e1_{env}_position_swing', scorecard.position_swing(runs, env), 'mm',
+            f'E1 {env}: rod position change between the 700 N and 200 N plateaus')
 
-    One window per :data:`CHIRP_FREQUENCIES` entry: the chirp cycle nearest that frequency
-    and the one after it (before it, for the last cycle), two whole periods, so individual
-    cycles of ``f_d`` and ``f`` are visible.
-    """
-    starts, periods = target.cycle_starts, target.cycle_periods
-    chosen = []
-    for want in CHIRP_FREQUENCIES:
-        i = min(range(len(periods)), key=lambda i: abs(1.0 / periods[i] - want))
-        if i not in chosen:
-            chosen.append(i)
-    windows = []
-    for i in chosen:
-        j = min(i, len(periods) - 2) if len(periods) > 1 else i
-        t1 = starts[j + 1] + periods[j + 1] if j + 1 < len(periods) else starts[j] + periods[j]
-        windows.append((1.0 / periods[i], starts[j], t1))
-    return windows
+
+def _e2_e3(runs, put):
+    for tag, label in E2_LABELS.items():
+        m = runs.metrics('E2', label)
+        put(f'e2_{tag}_contact_losses', m['contact_losses'], '', f'E2 {label}: contact losses')
+        put(f'e2_{tag}_settling_time_max', m['settling_time_max'], 's',
+            f'E2 {label}: longest settling time of any plateau (None: one never settles)')
+        put(f'e2_{tag}_settling_time_mean',
+            scorecard.mean_nan(scorecard.settling_times(runs, 'E2', label)), 's',
+            f'E2 {label}: mean settling time of the 500 N steps (None: one never settles)')
+        put(f'e2_{tag}_overshoot_max_pct', m['overshoot_max_pct'], '%',
+            f'E2 {label}: largest overshoot of a plateau')
+        put(f'e2_{tag}_oscillation_max', m['oscillation_max'], 'N',
+            f'E2 {label}: largest steady oscillation (half peak-to-peak)')
+    for tag, label in E3_LABELS.items():
+        m = runs.metrics('E3', label)
+        plateaus = runs.plateaus('E3', label)
+        put(f'e3_{tag}_contact_losses', m['contact_losses'], '', f'E3 {label}: contact losses')
+        put(f'e3_{tag}_relief_fraction', m['relief_fraction'], '',
+            f'E3 {label}: fraction of the run at a relief pressure')
+        put(f'e3_{tag}_first_overshoot_pct', m['first_overshoot_pct'], '%',
+            f'E3 {label}: overshoot of the first 200 N step (the first impact)')
+        put(f'e3_{tag}_steady_rms_max', m['steady_rms_max'], 'N',
+            f'E3 {label}: largest steady RMS error of a plateau')
+        put(f'e3_{tag}_steady_rms', [p['steady_rms'] for p in plateaus], 'N',
+            f'E3 {label}: steady RMS error of each of the four plateaus')
+        put(f'e3_{tag}_steady_bias_200n_first', plateaus[0]['steady_bias'], 'N',
+            f'E3 {label}: steady bias of the first 200 N plateau (2-7 s)')
+        put(f'e3_{tag}_steady_bias_200n_second', plateaus[2]['steady_bias'], 'N',
+            f'E3 {label}: steady bias of the 200 N plateau after the step down (12-17 s)')
+        put(f'e3_{tag}_settling_time_mean',
+            scorecard.mean_nan(scorecard.settling_times(runs, 'E3', label)), 's',
+            f'E3 {label}: mean settling time of the 500 N steps (None: one never settles)')
+        put(f'e3_{tag}_settling_time_step_down', plateaus[2]['settling_time'], 's',
+            f'E3 {label}: settling time of the step down to 200 N (None: never)')
+        put(f'e3_{tag}_swing', scorecard.swing(runs, 'E3', label), 'N',
+            f'E3 {label}: RMS error about the target once reached, 500 N steps')
+        put(f'e3_{tag}_band_crossings', scorecard.band_crossings(runs, 'E3', label), '',
+            f'E3 {label}: settling-band crossings per 500 N step (mean)')
 
 
-def _chirp_figure(plt, results):
-    target = results[0].scenario.target
-    windows = chirp_zoom_windows(target)
-    n_rows = 1 + len(windows) + 3
-    size = (6.0 * len(results) + 1.0, 1.9 * n_rows + 1.0)
-    fig, axes = plt.subplots(n_rows, len(results), figsize=size, squeeze=False,
-                             layout='constrained')
-    force_rows = range(1 + len(windows))
-    high = len(windows)                          # the highest-frequency window's row
-    v_row, e_row, g_row = high + 1, high + 2, high + 3
-    _share_rows(axes, (v_row, e_row, g_row))
-    # One force scale for the envelope and every zoom window of every run.
-    for row in force_rows:
-        for col in range(len(results)):
-            if (row, col) != (0, 0):
-                axes[row, col].sharey(axes[0, 0])
-            if col:
-                axes[row, col].tick_params(labelleft=False)
-    lw = 0.9
-    force_range = []
-    for col, r in enumerate(results):
-        tr = r.trace
-        cycles = _cycles(tr, target)
-        fits = r.metrics.get('chirp', [])
-        # Row 0: the envelope, min and max of f and f_d over each chirp cycle (at its middle).
-        ax = axes[0, col]
-        mid = [s + p / 2.0 for s, p, _ in cycles]
-        ax.fill_between(mid, [tr.f[m].min() for _, _, m in cycles],
-                        [tr.f[m].max() for _, _, m in cycles], color='tab:blue', alpha=0.35,
-                        lw=0, label='f: min to max per cycle')
-        for key, label in ((np.min, 'f_d: min and max per cycle'), (np.max, None)):
-            ax.plot(mid, [key(tr.f_d[m]) for _, _, m in cycles], 'k--', lw=0.8, label=label)
-        for freq, t0, t1 in windows:
-            ax.axvspan(t0, t1, color='tab:orange', alpha=0.25, lw=0)
-            ax.text((t0 + t1) / 2.0, 0.03, f'{freq:.3g} Hz', transform=ax.get_xaxis_transform(),
-                    ha='center', va='bottom', fontsize=7, color='tab:orange')
-        ax.set_xlim(float(tr.t[0]), float(tr.t[-1]))
-        force_range.append([min(x[m].min() for _, _, m in cycles) for x in (tr.f_d, tr.f)]
-                           + [max(x[m].max() for _, _, m in cycles) for x in (tr.f_d, tr.f)])
-        ax.set_xlabel('t (s) (orange: the zoomed windows below)', fontsize=8)
-        ax.set_title(f'{r.label}: force envelope', fontsize=9)
-        ax.legend(fontsize=6, loc='upper center', ncol=2)
-        # Rows 1..: two chirp periods at each zoom frequency, with that cycle's fitted gain.
-        for row, (freq, t0, t1) in enumerate(windows, start=1):
-            ax = axes[row, col]
-            sel = (tr.t >= t0) & (tr.t <= t1)
-            ax.plot(tr.t[sel], tr.f_d[sel], 'k--', lw=0.8, label='f_d')
-            ax.plot(tr.t[sel], tr.f[sel], color='tab:blue', lw=lw, label='f')
-            fit = min(fits, key=lambda c: abs(c['frequency'] - freq)) if fits else None
-            gain = (f": gain {fit['gain']:.2f}, phase {fit['phase_deg']:.0f} deg"
-                    if fit else '')
-            ax.set_title(f'{freq:.3g} Hz (period {1.0 / freq:.1f} s){gain}', fontsize=8)
-            ax.set_xlim(t0, t1)
-            ax.legend(fontsize=6, loc='upper right', ncol=2)
-        freq, t0, t1 = windows[-1]
-        sel = (tr.t >= t0) & (tr.t <= t1)
-        ax_v, ax_e = axes[v_row, col], axes[e_row, col]
-        ax_v.plot(tr.t[sel], 1e3 * tr.v_x_raw[sel], color='tab:green', lw=lw, label='v_x (13a)')
-        ax_v.plot(tr.t[sel], 1e3 * tr.v_x[sel], color='tab:blue', lw=lw, label='v_x projected')
-        ax_v.plot(tr.t[sel], 1e3 * tr.velocity[sel], color='0.5', lw=0.6, label='v (plant)')
-        _velocity_bounds(ax_v, r.scenario)
-        bounds = ' (dotted: v_N, v_P)' if r.scenario.controller.stabilizer_enabled else ''
-        ax_v.set_title(f'proxy velocity at {freq:.3g} Hz{bounds}', fontsize=8)
-        ax_v.legend(fontsize=6, loc='upper right', ncol=3)
-        ax_e.plot(tr.t[sel], tr.V_RE[sel], color='tab:blue', lw=lw, label='V*_RE')
-        ax_e.plot(tr.t[sel], tr.V_D[sel], color='tab:red', lw=lw, label='V_D')
-        ax_e.set_ylim(-0.2, 1.2)
-        ax_e.set_title(f'energy at {freq:.3g} Hz', fontsize=8)
-        ax_e.legend(fontsize=6, loc='upper right', ncol=2)
-        for ax in (ax_v, ax_e):
-            ax.set_xlim(t0, t1)
-        for ax in axes[1:e_row + 1, col]:
-            ax.set_xlabel('t (s)', fontsize=8)
-        # Last row: gain and phase of each cycle's least-squares fit against its frequency.
-        ax_g = axes[g_row, col]
-        ax_g.plot([c['frequency'] for c in fits], [c['gain'] for c in fits], 'o-', ms=2,
-                  color='tab:blue', label='gain |F|/|F_d|')
-        ax_g.axhline(1.0, color='0.6', lw=0.6)
-        ax_g.set_ylim(0.0, 1.5)
-        ax_g.set_xlabel('frequency (Hz)')
-        ax_ph = ax_g.twinx()
-        ax_ph.plot([c['frequency'] for c in fits], [c['phase_deg'] for c in fits], 's-', ms=2,
-                   color='tab:orange', label='phase')
-        ax_ph.set_ylim(-180.0, 30.0)
-        if col == len(results) - 1:
-            ax_ph.set_ylabel('phase (deg)', color='tab:orange')
-        else:
-            ax_ph.tick_params(labelright=False)
-        handles = ax_g.get_legend_handles_labels()[0] + ax_ph.get_legend_handles_labels()[0]
-        ax_g.legend(handles=handles, fontsize=6, loc='lower left')
-        ax_g.set_title('per-cycle fit of f against f_d', fontsize=8)
-    # The force scale: the target's swing with a fifth of it free above (the legends) and
-    # below (the frequency labels), widened if f leaves that during the chirp.
-    lo_d, lo_f, hi_d, hi_f = (min(c) if i < 2 else max(c)
-                              for i, c in enumerate(zip(*force_range)))
-    margin = 0.2 * (hi_d - lo_d)
-    axes[0, 0].set_ylim(min(lo_d - margin, lo_f), max(hi_d + margin, hi_f))
-    for row in force_rows:
-        axes[row, 0].set_ylabel('force (N)')
-    axes[v_row, 0].set_ylabel('velocity (mm/s)')
-    axes[e_row, 0].set_ylabel('energy (J)')
-    axes[g_row, 0].set_ylabel('gain |F|/|F_d| (1)', color='tab:blue')
-    return fig
+def _e4_e5(runs, put):
+    for td, estimates in scorecard.E4_ESTIMATES.items():
+        errors = {}
+        for est in estimates:
+            label = scorecard.e4_label(td, est)
+            tag = f'e4_td_{_tag(td)}_est_{est:.1f}'.replace('.', 'p')
+            errors[est] = scorecard.tracking_error(runs, 'E4', label)
+            put(f'{tag}_tracking_error', errors[est], 'N',
+                f'E4 {label}: RMS error from the deadtime after each 500 N step to its end')
+            put(f'{tag}_swing', scorecard.swing(runs, 'E4', label), 'N',
+                f'E4 {label}: RMS error about the target once reached, 500 N steps')
+            put(f'{tag}_bias_200n', scorecard.low_plateau_bias(runs, td, est), 'N',
+                f'E4 {label}: steady |bias| of the 200 N plateau (12-17 s)')
+            put(f'{tag}_contact_losses', runs.metrics('E4', label)['contact_losses'], '',
+                f'E4 {label}: contact losses')
+        put(f'e4_td_{_tag(td)}_best_estimate', min(errors, key=errors.get), 's',
+            f'E4 T_d = {td:g} s: the T^_d with the smallest tracking error')
+    for tag, label in E5_LABELS.items():
+        m = runs.metrics('E5', label)
+        cycles = m['chirp']
+        gains, phases = [c['gain'] for c in cycles], [c['phase_deg'] for c in cycles]
+        put(f'{tag}_contact_losses', m['contact_losses'], '', f'E5 {label}: contact losses')
+        put(f'{tag}_relief_fraction', m['relief_fraction'], '',
+            f'E5 {label}: fraction of the run at a relief pressure')
+        put(f'{tag}_gain_range', [min(gains), max(gains)], '',
+            f'E5 {label}: smallest and largest gain |F|/|F_d| of a chirp cycle')
+        put(f'{tag}_phase_min', min(phases), 'deg',
+            f'E5 {label}: the most lagging phase of a chirp cycle')
+        put(f'{tag}_phase_max', max(phases), 'deg',
+            f'E5 {label}: the least lagging phase of a chirp cycle')
+        for freq in SUMMARY_CHIRP_FREQUENCIES:
+            c = _nearest_cycle(cycles, freq)
+            put(f'{tag}_gain_{_tag(freq)}hz', c['gain'], '',
+                f'E5 {label}: gain of the chirp cycle nearest {freq:g} Hz')
+            put(f'{tag}_phase_{_tag(freq)}hz', c['phase_deg'], 'deg',
+                f'E5 {label}: phase of the chirp cycle nearest {freq:g} Hz')
+
+
+def _scorecard_table(values):
+    """Return the scorecard's table (claim, reading, measured, holds) of a study's values."""
+    rows = [(c['claim'], c['reading'], c['measured'], 'yes' if c['holds'] else '**no**')
+            for c in values['claims']]
+    return markdown_table(('claim', 'reading (tested)', 'measured on `paper_lab`', 'holds'),
+                          rows)
+
+
+#: The blocks of the docs rendered from this module's study results (``tools.docs``).
+DOC_BLOCKS = {'scorecard-table': ('experiments', _scorecard_table)}

@@ -12,7 +12,10 @@ rank candidates that hold the same number of claims.
 ``write_scorecard`` print them. The readings use :mod:`hydro_force_control.study.metrics`:
 settling into ``max(5 % of the step, 10 N)``, steady values over each plateau's last 2 s,
 :func:`~hydro_force_control.study.metrics.step_responses` for errors after the deadtime,
-swings about the target and how often the force crosses the settling band.
+swings about the target and how often the force crosses the settling band. Those readings
+(:func:`settling_times`, :func:`tracking_error`, :func:`swing`, :func:`band_crossings`,
+:func:`position_swing`, :func:`low_plateau_bias`) are public: the study's summary
+(``study.experiments.summary``) documents the same numbers the claims are read from.
 """
 
 from dataclasses import dataclass
@@ -145,39 +148,64 @@ def _fmt_s(x):
     return 'never' if math.isnan(x) else f'{x:.2f} s'
 
 
-def _mean(values):
-    values = list(values)
-    return float(np.mean(values)) if values else math.nan
-
-
-def _settling_times(runs, exp_id, label):
-    return [p['settling_time'] for p in runs.plateaus(exp_id, label)[1:]]
-
-
 def _max_nan(values):
     values = list(values)
     return math.nan if any(math.isnan(v) for v in values) else max(values)
 
 
-def _mean_nan(values):
+# ---------------------------------------------------------------- readings of the runs
+# The quantities the claims are read from; public because the study's summary
+# (``study.experiments.summary``) documents the same numbers.
+def mean(values):
+    """Return the mean of ``values`` (nan when there are none)."""
     values = list(values)
-    return math.nan if any(math.isnan(v) for v in values) else _mean(values)
+    return float(np.mean(values)) if values else math.nan
 
 
-def _tracking_error(runs, exp_id, label):
-    # RMS error once a response is possible, over the three 500 N steps.
+def mean_nan(values):
+    """Return the mean of ``values``, nan when any is nan (a step that never settles)."""
+    values = list(values)
+    return math.nan if any(math.isnan(v) for v in values) else mean(values)
+
+
+def settling_times(runs, exp_id, label):
+    """Return the settling times (s, nan: never) of the run's 500 N steps (plateaus 2 on)."""
+    return [p['settling_time'] for p in runs.plateaus(exp_id, label)[1:]]
+
+
+def tracking_error(runs, exp_id, label):
+    """Return the RMS force error (N) from the deadtime after each 500 N step to its end."""
     return float(np.sqrt(np.mean([s.error_rms ** 2 for s in runs.big_steps(exp_id, label)])))
 
 
-def _swing(runs, exp_id, label):
+def swing(runs, exp_id, label):
+    """Return the RMS force error (N) about the target once the force first reached it."""
     return float(np.sqrt(np.mean([s.swing_rms ** 2 for s in runs.big_steps(exp_id, label)])))
+
+
+def band_crossings(runs, exp_id, label):
+    """Return how often the force crosses the settling band per 500 N step (mean)."""
+    return mean(s.flips for s in runs.big_steps(exp_id, label))
 
 
 def _oscillation_frequency(runs, exp_id, label):
     # Mean crossing frequency over the 500 N steps that oscillate (nan if none does).
     freqs = [s.flip_frequency for s in runs.big_steps(exp_id, label)
              if not math.isnan(s.flip_frequency)]
-    return _mean(freqs) if freqs else math.nan
+    return mean(freqs) if freqs else math.nan
+
+
+def position_swing(runs, env):
+    """
+    Return E1's position change (mm) on ``env`` between the 700 N and 200 N plateaus.
+
+    The mean rod position over 10-12 s (700 N) less that over 15-17 s (200 N).
+    """
+    tr = runs.run('E1', env).trace
+
+    def average(t0, t1):
+        return float(np.mean(tr.position[(tr.t >= t0) & (tr.t < t1)]))
+    return 1e3 * (average(10.0, 12.0) - average(15.0, 17.0))
 
 
 # ---------------------------------------------------------------- E0
@@ -193,7 +221,7 @@ def _e0(label):
 def _e1_converges(env):
     def check(runs):
         m = runs.metrics('E1', env)
-        settle = _max_nan(_settling_times(runs, 'E1', env))
+        settle = _max_nan(settling_times(runs, 'E1', env))
         rms = max(p['steady_rms'] for p in runs.plateaus('E1', env)[1:])
         return reading(f'{m["contact_losses"]} contact losses, 500 N steps settle in '
                        f'{_fmt_s(settle)} (max), steady RMS {rms:.1f} N',
@@ -203,7 +231,7 @@ def _e1_converges(env):
 
 
 def _e1_settling(runs):
-    times = {env: _settling_times(runs, 'E1', env) for env in ('rubber', 'steel')}
+    times = {env: settling_times(runs, 'E1', env) for env in ('rubber', 'steel')}
     flat = [x for v in times.values() for x in v]
     text = '; '.join(f'{env} ' + ', '.join(_fmt_s(x).replace(' s', '') for x in v) + ' s'
                      for env, v in times.items())
@@ -211,17 +239,9 @@ def _e1_settling(runs):
                    *[at_most(x, 1.0, 0.25) for x in flat])
 
 
-def _position_swing(runs, env):
-    tr = runs.run('E1', env).trace
-
-    def mean(t0, t1):
-        return float(np.mean(tr.position[(tr.t >= t0) & (tr.t < t1)]))
-    return 1e3 * (mean(10.0, 12.0) - mean(15.0, 17.0))
-
-
 def _e1_swing(env, nominal):
     def check(runs):
-        swing = _position_swing(runs, env)
+        swing = position_swing(runs, env)
         return reading(f'{swing:.2f} mm', at_least(swing, 0.8 * nominal, 0.2 * nominal),
                        at_most(swing, 1.2 * nominal, 0.2 * nominal))
     return check
@@ -231,7 +251,7 @@ def _e1_swing(env, nominal):
 def _good(runs, exp_id, label):
     """Margin of a 'desirable response': no contact loss, every step settles in 2.5 s."""
     m = runs.metrics(exp_id, label)
-    settle = _max_nan(_settling_times(runs, exp_id, label))
+    settle = _max_nan(settling_times(runs, exp_id, label))
     over = max(p['overshoot_pct'] for p in runs.plateaus(exp_id, label)[1:])
     return settle, over, min(zero_count(m['contact_losses']), at_most(settle, 2.5, 1.0),
                              at_most(over, 50.0, 25.0))
@@ -264,8 +284,8 @@ def _e2_5e4_good(runs):
 
 
 def _e2_viscosity_slows(runs):
-    fast = _mean_nan(_settling_times(runs, 'E2', 'Td=0.3 Bx=5e4'))
-    slow = _mean_nan(_settling_times(runs, 'E2', 'Td=0.3 Bx=1e5'))
+    fast = mean_nan(settling_times(runs, 'E2', 'Td=0.3 Bx=5e4'))
+    slow = mean_nan(settling_times(runs, 'E2', 'Td=0.3 Bx=1e5'))
     return reading(f'mean settling 5e4: {_fmt_s(fast)}, 1e5: {_fmt_s(slow)}',
                    at_least(slow - fast, 0.05, 0.5) if not math.isnan(fast) else -MARGIN_CLIP)
 
@@ -296,7 +316,7 @@ def _e3_stable(label, rms_limit):
 
 
 def _steady_rms_mean(runs, label):
-    return _mean(p['steady_rms'] for p in runs.plateaus('E3', label))
+    return mean(p['steady_rms'] for p in runs.plateaus('E3', label))
 
 
 def _e3_0p6_less_accurate(runs):
@@ -315,19 +335,19 @@ def _e3_1p2_no_divergence(runs):
 
 
 def _e3_1p2_larger_slower(runs):
-    swing = {lab: _swing(runs, 'E3', lab) for lab in ('Td=0.3', 'Td=0.6', 'Td=1.2')}
-    freq = {lab: _oscillation_frequency(runs, 'E3', lab) for lab in swing}
-    crossings = {lab: _mean(s.flips for s in runs.big_steps('E3', lab)) for lab in swing}
+    swings = {lab: swing(runs, 'E3', lab) for lab in ('Td=0.3', 'Td=0.6', 'Td=1.2')}
+    freq = {lab: _oscillation_frequency(runs, 'E3', lab) for lab in swings}
+    crossings = {lab: band_crossings(runs, 'E3', lab) for lab in swings}
     flips = crossings['Td=1.2']
     text = ('swing about the target ' + ', '.join(f'{lab[3:]}: {v:.0f} N'
-                                                  for lab, v in swing.items())
+                                                  for lab, v in swings.items())
             + '; band crossings per step ' + ', '.join(f'{lab[3:]}: {v:.1f}'
                                                        for lab, v in crossings.items())
             + '; oscillation ' + ', '.join(
                 f'{lab[3:]}: ' + ('none' if math.isnan(v) else f'{v:.2f} Hz')
                 for lab, v in freq.items()))
-    margins = [at_least(swing['Td=1.2'], 1.2 * max(swing['Td=0.3'], swing['Td=0.6']),
-                        max(swing['Td=0.6'], 10.0)),
+    margins = [at_least(swings['Td=1.2'], 1.2 * max(swings['Td=0.3'], swings['Td=0.6']),
+                        max(swings['Td=0.6'], 10.0)),
                at_least(flips, 3.0, 2.0)]       # it oscillates: >= one cycle per step
     for lab in ('Td=0.3', 'Td=0.6'):
         if not math.isnan(freq[lab]):
@@ -348,8 +368,8 @@ def _e3_velocity_bounds(runs):
 
 
 def _e3_quicker_than_viscosity(runs):
-    stab = _mean_nan(_settling_times(runs, 'E3', 'Td=0.3'))
-    visc = _mean_nan(_settling_times(runs, 'E2', 'Td=0.3 Bx=5e4'))
+    stab = mean_nan(settling_times(runs, 'E3', 'Td=0.3'))
+    visc = mean_nan(settling_times(runs, 'E2', 'Td=0.3 Bx=5e4'))
     margin = (at_least(visc - stab, 0.05, 0.5) if not (math.isnan(stab) or math.isnan(visc))
               else -MARGIN_CLIP)
     return reading(f'mean settling of the 500 N steps: stabilizer {_fmt_s(stab)}, '
@@ -367,24 +387,25 @@ def _e3_steel_stable(runs):
 def _e3_steel_rougher(runs):
     over = {lab: max(p['overshoot_pct'] for p in runs.plateaus('E3', lab)[1:])
             for lab in ('Td=0.6', 'Td=0.6 steel')}
-    swing = {lab: _swing(runs, 'E3', lab) for lab in over}
+    swings = {lab: swing(runs, 'E3', lab) for lab in over}
     return reading(f'overshoot rubber {over["Td=0.6"]:.0f} %, steel {over["Td=0.6 steel"]:.0f} %;'
-                   f' swing rubber {swing["Td=0.6"]:.0f} N, steel {swing["Td=0.6 steel"]:.0f} N',
+                   f' swing rubber {swings["Td=0.6"]:.0f} N, steel {swings["Td=0.6 steel"]:.0f} N',
                    at_least(over['Td=0.6 steel'] - over['Td=0.6'], 0.0, 10.0),
-                   at_least(swing['Td=0.6 steel'] - swing['Td=0.6'], 0.0, 10.0))
+                   at_least(swings['Td=0.6 steel'] - swings['Td=0.6'], 0.0, 10.0))
 
 
 # ---------------------------------------------------------------- E4
 E4_ESTIMATES = {0.3: (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6), 0.6: (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)}
 
 
-def _e4_label(td, est):
+def e4_label(td, est):
+    """Return the label of E4's run at deadtime ``td`` with estimate ``est`` (s)."""
     return f'Td={td:g} est={est:.1f}'
 
 
 def _e4_best(td):
     def check(runs):
-        errors = {e: _tracking_error(runs, 'E4', _e4_label(td, e)) for e in E4_ESTIMATES[td]}
+        errors = {e: tracking_error(runs, 'E4', e4_label(td, e)) for e in E4_ESTIMATES[td]}
         best = min(errors, key=errors.get)
         near = min(v for e, v in errors.items() if abs(e - td) <= 0.1 + 1e-9)
         far = min(v for e, v in errors.items() if abs(e - td) > 0.1 + 1e-9)
@@ -397,8 +418,8 @@ def _e4_best(td):
 
 def _e4_under_oscillates(td, under):
     def check(runs):
-        ref = _swing(runs, 'E4', _e4_label(td, td))
-        swings = {e: _swing(runs, 'E4', _e4_label(td, e)) for e in under}
+        ref = swing(runs, 'E4', e4_label(td, td))
+        swings = {e: swing(runs, 'E4', e4_label(td, e)) for e in under}
         text = (f'swing about the target at T^_d = {td:g}: {ref:.0f} N; '
                 + ', '.join(f'{e:g}: {v:.0f} N' for e, v in swings.items()))
         return reading(text, *[at_least(v, 1.5 * ref, max(0.5 * ref, 5.0))
@@ -406,8 +427,9 @@ def _e4_under_oscillates(td, under):
     return check
 
 
-def _low_plateau_bias(runs, td, est):
-    plateau = next(p for p in runs.plateaus('E4', _e4_label(td, est))
+def low_plateau_bias(runs, td, est):
+    """Return E4's steady ``|bias|`` (N) on the 200 N plateau of 12-17 s (``td``, ``est``)."""
+    plateau = next(p for p in runs.plateaus('E4', e4_label(td, est))
                    if abs(p['start'] - 12.0) < 1e-6)
     return abs(plateau['steady_bias'])
 
@@ -415,7 +437,7 @@ def _low_plateau_bias(runs, td, est):
 def _e4_over_steady_error(td):
     def check(runs):
         over = [round(td + 0.1 * i, 1) for i in range(4)]
-        bias = [_low_plateau_bias(runs, td, e) for e in over]
+        bias = [low_plateau_bias(runs, td, e) for e in over]
         text = '|bias| at 15-17 s ' + ', '.join(f'{e:g}: {b:.0f} N' for e, b in zip(over, bias))
         margins = [at_least(b - a, 0.0, 5.0) for a, b in zip(bias, bias[1:])]
         margins += [at_least(bias[-1], 2.0 * bias[0], max(bias[0], 5.0)),
@@ -443,7 +465,7 @@ def _e5a(runs):
 
 
 def _band_gain(cycles, lo, hi):
-    return _mean(c['gain'] for c in cycles if lo < c['frequency'] <= hi)
+    return mean(c['gain'] for c in cycles if lo < c['frequency'] <= hi)
 
 
 def _e5b_lag(runs):

@@ -3,7 +3,8 @@
 
 ``python -m hydro_force_control.tools.experiments all --out DIR`` (console script
 ``experiments``) writes one plot per experiment, the metrics tables, ``report.md`` and (when every
-experiment ran) ``scorecard.md``, the paper's claims with what was measured;
+experiment ran) ``scorecard.md``, the paper's claims with what was measured, and
+``results.json``, the study's named results (``study.experiments.summary``);
 ``experiments compare ...`` runs the controller comparison (``study.compare``),
 ``experiments calibrate ...`` the plant calibration search (``study.calibrate``) and
 ``experiments first-contact ...`` the first-contact study (``study.first_contact``).
@@ -16,11 +17,12 @@ import sys
 import time
 
 from hydro_force_control.sim.plant import PRESETS
-from hydro_force_control.study import calibrate, compare, first_contact
-from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
-                                                   load_experiment, metrics_table, plot_experiment,
-                                                   run_experiment, with_plant_preset, write_report)
-from hydro_force_control.study.scorecard import score, summary, write_scorecard
+from hydro_force_control.study import calibrate, compare, first_contact, results
+from hydro_force_control.study.experiment_plots import plot_experiment
+from hydro_force_control.study.experiments import (collect, EXPERIMENT_IDS, load_experiments,
+                                                   metrics_table, run_experiment,
+                                                   STUDY_OF_PRESET, summary, write_report)
+from hydro_force_control.study.scorecard import write_scorecard
 from hydro_force_control.text import one_of
 
 
@@ -56,9 +58,7 @@ def main(argv=None):
                              f"{', '.join(EXPERIMENT_IDS)} or all")
         if args.jobs < 1:
             raise ValueError(f'--jobs must be >= 1, got {args.jobs}')
-        experiments = [load_experiment(experiment_path(i)) for i in ids]
-        if args.preset is not None:
-            experiments = [with_plant_preset(e, args.preset) for e in experiments]
+        experiments = load_experiments(ids, args.preset)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError) as exc:
@@ -70,27 +70,30 @@ def main(argv=None):
         def progress(i, n, result, exp=experiment):
             print(f'[{exp.id} {i}/{n}] {result.label}: {result.scenario.duration:.0f} s '
                   f'simulated in {result.wall_time:.1f} s', file=sys.stderr, flush=True)
-        results = run_experiment(experiment, jobs=args.jobs, progress=progress)
-        plot_experiment(experiment, results, out / f'{experiment.id}.png')
+        runs = run_experiment(experiment, jobs=args.jobs, progress=progress)
+        plot_experiment(experiment, runs, out / f'{experiment.id}.png')
         if args.csv:
-            for r in results:
+            for r in runs:
                 safe = ''.join(ch if ch.isalnum() else '_' for ch in r.label)
                 r.trace.to_csv(out / f'{experiment.id}_{safe}.csv')
         print(f'\n## {experiment.id}: {experiment.title}\n')
-        print(metrics_table(experiment, results))
-        done.append((experiment, results))
+        print(metrics_table(experiment, runs))
+        done.append((experiment, runs))
     wall = time.perf_counter() - t0
-    preset = args.preset or 'paper_lab'
-    # The claims compare experiments with each other: a scorecard needs every one of them.
-    ran = {e.id: results for e, results in done}
-    claims = score(ran) if set(ran) == set(EXPERIMENT_IDS) else []
-    write_report(out, done, wall, preset=preset, scorecard=bool(claims))
+    result = collect(done, args.preset, wall)
+    write_report(out, done, wall, preset=result.preset, scorecard=result.complete)
     wrote = f'{out / "report.md"} and {len(done)} plots'
-    if claims:
-        path = write_scorecard(out, claims, preset=preset)
-        held, total, _ = summary(claims)
-        print(f'\nscorecard: {held} of {total} claims hold')
-        wrote += f' and {path}'
+    # The claims compare experiments with each other, and the study is all of them: the
+    # scorecard and the named results need every experiment.
+    if result.complete:
+        path = write_scorecard(out, result.claims, preset=result.preset)
+        held = sum(c.holds for c in result.claims)
+        print(f'\nscorecard: {held} of {len(result.claims)} claims hold')
+        wrote += f', {path}'
+        study = STUDY_OF_PRESET.get(result.preset)
+        if study is not None:
+            results.write(out / 'results.json', study, summary(result))
+            wrote += f' and {out / "results.json"}'
     print(f'\nwrote {wrote} in {wall:.1f} s')
     return 0
 

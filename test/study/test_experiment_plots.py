@@ -8,9 +8,10 @@ columns, a chirp answered with a known lag and gain.
 
 from hydro_force_control.plotting import pyplot
 from hydro_force_control.sim.simulation import Trace, TRACE_FIELDS
-from hydro_force_control.study.experiments import (CHIRP_FREQUENCIES, chirp_zoom_windows,
-                                                   experiment_figure, experiment_path,
-                                                   load_experiment, plot_experiment, RunResult)
+from hydro_force_control.study.experiment_plots import (chirp_zoom_windows, experiment_figure,
+                                                        plot_experiment)
+from hydro_force_control.study.experiments import (CHIRP_FREQUENCIES, experiment_path,
+                                                   load_experiment, RunResult)
 from hydro_force_control.study.metrics import evaluate
 import numpy as np
 import pytest

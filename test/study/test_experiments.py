@@ -4,18 +4,20 @@ The paper's qualitative outcomes (design note section 5 table) as tests on the s
 One plant preset (``paper_lab``) for all experiments; every run comes from the experiment files
 in ``config/scenarios``. The thresholds are the paper's words turned into numbers: "bounces" is
 repeated loss of contact, "converges" is settling into the 5 % band and staying there.
+
+The runs are the study ``experiments`` of ``study.results`` (E0-E5 and the scorecard), run once
+per session by ``results.run_study`` and shared with ``make docs-check``: no test here simulates
+an experiment again.
 """
 
 from dataclasses import replace
+import json
 import math
-from pathlib import Path
-import re
 
 from hydro_force_control.sim.simulation import simulate
-from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
-                                                   load_experiment, run_experiment,
-                                                   with_plant_preset)
-from hydro_force_control.study.scorecard import claim_ids, score
+from hydro_force_control.study import results
+from hydro_force_control.study.experiments import summary
+from hydro_force_control.study.scorecard import claim_ids
 from hydro_force_control.tools.experiments import main
 import numpy as np
 import pytest
@@ -24,20 +26,19 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope='module')
-def runs():
-    cache = {}
-
-    def get(exp_id):
-        if exp_id not in cache:
-            results = run_experiment(load_experiment(experiment_path(exp_id)), jobs=2)
-            cache[exp_id] = {r.label: r for r in results}
-        return cache[exp_id]
-    return get
+def study():
+    return results.run_study('experiments')
 
 
 @pytest.fixture(scope='module')
-def scorecard(runs):
-    return {r.claim.id: r for r in score({e: list(runs(e).values()) for e in EXPERIMENT_IDS})}
+def runs(study):
+    by_id = {exp_id: {r.label: r for r in ran} for exp_id, ran in study.ran.items()}
+    return by_id.__getitem__
+
+
+@pytest.fixture(scope='module')
+def scorecard(study):
+    return {r.claim.id: r for r in study.claims}
 
 
 def plateau(result, start):
@@ -197,7 +198,15 @@ def test_e5_stabilizer_at_0p6s_lags_loses_gain_above_0p25hz_and_stays_stable(run
 
 
 # ---------------------------------------------------------------- the command
-def test_experiments_command_writes_report_and_plots(tmp_path, capsys):
+def cached(runs):
+    # The command's own simulation is the study's (run_experiment on the same files): the
+    # tests of what it writes take the session's runs instead of simulating them again.
+    return lambda experiment, jobs, progress: list(runs(experiment.id).values())
+
+
+def test_experiments_command_writes_report_and_plots(tmp_path, capsys, monkeypatch, runs):
+    from hydro_force_control.tools import experiments as tool
+    monkeypatch.setattr(tool, 'run_experiment', cached(runs))
     assert main(['E0', 'E1', '--out', str(tmp_path)]) == 0
     report = (tmp_path / 'report.md').read_text()
     assert '## E0' in report and '## E1' in report and '| rubber |' in report
@@ -205,23 +214,8 @@ def test_experiments_command_writes_report_and_plots(tmp_path, capsys):
         png = tmp_path / f'{exp_id}.png'
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 10000
     assert '| steel |' in capsys.readouterr().out
-
-
-def test_experiments_command_rejects_unknown_ids(tmp_path, capsys):
-    assert main(['E9', '--out', str(tmp_path)]) == 2
-    err = capsys.readouterr().err
-    assert err.count('\n') == 1 and "unknown experiment 'E9'" in err
-
-
-def test_ideal_plant_limit_cycles_in_e1_where_paper_lab_converges(runs):
-    # Design note section 4: the model-matched plant is harsher than the rig; with B_x = 1e4
-    # and the rig's 0.03 s deadtime the linear loop is past its delay margin (~0.035 s).
-    ideal = with_plant_preset(load_experiment(experiment_path('E1')), 'ideal')
-    results = {r.label: r for r in run_experiment(ideal, jobs=2)}
-    for env in ('rubber', 'steel'):
-        assert results[env].metrics['oscillation_max'] > 100.0, env
-        assert runs('E1')[env].metrics['oscillation_max'] < 15.0, env
-    assert results['steel'].metrics['contact_losses'] >= 3
+    # Two experiments are no study: no scorecard and no named results.
+    assert not (tmp_path / 'scorecard.md').exists() and not (tmp_path / 'results.json').exists()
 
 
 def test_halving_the_plant_step_changes_the_e1_force_trace_by_under_1pct_of_the_step(runs):
@@ -236,22 +230,23 @@ def test_halving_the_plant_step_changes_the_e1_force_trace_by_under_1pct_of_the_
 
 
 # ---------------------------------------------------------------- the scorecard
-# The paper's claims that the shipped preset does not meet, with what it measures instead (the
-# README's "known differences" lists the same). Each is a strict xfail: a change that makes it
-# hold shows up as XPASS and fails, so this list and the README have to follow.
+# The paper's claims that the shipped preset does not meet, and why (docs/scorecard.md, "Known
+# differences", gives the numbers). Each is a strict xfail: a change that makes it hold shows up
+# as XPASS and fails, so this list and the docs have to follow; test_scorecard.py checks that
+# it is the committed results' list of failing claims.
 KNOWN_DIFFERENCES = {
-    'E1(c)': 'the 500 N steps settle in 0.13-0.14 s (rubber) and 0.15-0.19 s (steel), not in '
-             '0.5-1.0 s',
-    'E3(c)': 'at 0.6 s the first plateau keeps a 137 N bias after the first impact: steady RMS '
-             '145 N',
-    'E3(f)': 'at 1.2 s the force mostly creeps after the first impact (502 % overshoot): 1.3 '
-             'band crossings per step, not >= 3 (swing 29 N against 5 N and 12 N)',
-    'E3(h)': 'the stabilizer at 0.3 s settles the 500 N steps in 1.90 s on average, B_x = 5e4 '
-             'in 1.63 s',
-    'E4(b)': 'with T_d = 0.6 s the smallest tracking error is at T^_d = 0.3 s (125 N; 155 N at '
-             '0.6 s)',
-    'E5(b)': 'the stabilizer at 0.6 s has gain 0.44-0.55 up to 0.2 Hz, not >= 0.8',
+    'E1(c)': 'the loop is well damped at B_x = 1e4 (E2(c) needs it): the steps settle faster',
+    'E3(c)': 'at 0.6 s the first impact leaves a bias on the first 200 N plateau',
+    'E3(f)': 'at 1.2 s the force creeps down after the first impact instead of oscillating',
+    'E3(h)': 'the stabilizer at 0.3 s settles the 500 N steps slower than B_x = 5e4',
+    'E4(b)': 'with T_d = 0.6 s the tracking error grows with T^_d from 0.3 s on',
+    'E5(b)': 'the stabilizer at 0.6 s tracks with a gain below 0.8 up to 0.2 Hz',
 }
+
+
+def test_the_known_differences_are_the_committed_failing_claims():
+    # No run needed: the committed results (docs/results/experiments.json) name them.
+    assert list(KNOWN_DIFFERENCES) == results.load('experiments')['claims_failing']
 
 
 @pytest.mark.parametrize('claim_id', [
@@ -262,31 +257,29 @@ def test_paper_claim(scorecard, claim_id):
     assert r.holds, f'{claim_id} ({r.claim.reading}): measured {r.reading.measured}'
 
 
-def test_the_shipped_scorecard_is_the_one_the_experiments_give(scorecard):
-    # docs/experiments/scorecard.md is generated by `experiments all`; it must be current.
-    text = (Path(__file__).resolve().parents[2] / 'docs' / 'experiments'
-            / 'scorecard.md').read_text()
-    rows = dict(re.findall(r'^\| (E\d\([a-z]\)) \|.*\| (yes|\*\*no\*\*) \|$', text, re.M))
-    assert set(rows) == set(scorecard)
-    for claim_id, r in scorecard.items():
-        assert (rows[claim_id] == 'yes') == r.holds, claim_id
-        assert '| ' + r.reading.measured.replace('|', '\\|') + ' |' in text, claim_id
-
-
-def test_experiments_all_writes_the_scorecard_beside_the_report(tmp_path, capsys, monkeypatch,
-                                                                runs, scorecard):
-    # The runs are the module's (the command's own simulation is what they are); the command
-    # writes the report, the plots and the scorecard from them.
+def test_experiments_all_writes_the_scorecard_and_the_results_beside_the_report(
+        tmp_path, capsys, monkeypatch, runs, study):
+    # The runs are the session's; the plots are test_experiment_plots.py's and the test above's
+    # (drawing all six takes a minute): here the command writes the report, the scorecard and
+    # the named results from the runs.
     from hydro_force_control.tools import experiments as tool
-    monkeypatch.setattr(tool, 'run_experiment',
-                        lambda experiment, jobs, progress: list(runs(experiment.id).values()))
+    monkeypatch.setattr(tool, 'run_experiment', cached(runs))
+    plotted = []
+    monkeypatch.setattr(tool, 'plot_experiment',
+                        lambda experiment, ran, path: plotted.append(path.name))
     assert main(['all', '--out', str(tmp_path)]) == 0
+    assert plotted == [f'{e}.png' for e in ('E0', 'E1', 'E2', 'E3', 'E4', 'E5')]
     text = (tmp_path / 'scorecard.md').read_text()
-    held = sum(r.holds for r in scorecard.values())
-    assert f'{held} of {len(scorecard)} claims hold' in text
+    held = sum(r.holds for r in study.claims)
+    assert f'{held} of {len(study.claims)} claims hold' in text
     assert '[scorecard.md](scorecard.md)' in (tmp_path / 'report.md').read_text()
-    assert f'scorecard: {held} of {len(scorecard)} claims hold' in capsys.readouterr().out
-    # Without every experiment there is no scorecard (its claims need all of them).
-    other = tmp_path / 'e0'
-    assert main(['E0', '--out', str(other)]) == 0
-    assert (other / 'report.md').exists() and not (other / 'scorecard.md').exists()
+    assert f'scorecard: {held} of {len(study.claims)} claims hold' in capsys.readouterr().out
+    data = json.loads((tmp_path / 'results.json').read_text())
+    assert data == results.to_data('experiments', summary(study))
+    assert data['command'] == 'experiments all'
+    # On the ideal preset it is the study experiments_ideal (the runs here are paper_lab's:
+    # only the name is under test).
+    assert main(['all', '--preset', 'ideal', '--out', str(tmp_path / 'ideal')]) == 0
+    ideal = json.loads((tmp_path / 'ideal' / 'results.json').read_text())
+    assert ideal['study'] == 'experiments_ideal'
+    assert '`ideal`' in (tmp_path / 'ideal' / 'scorecard.md').read_text()

@@ -1,12 +1,22 @@
-"""The scorecard's readings on synthetic runs whose answers are known, and its documents."""
+"""
+The scorecard's readings on synthetic runs whose answers are known, its summary and documents.
 
+The study's summary of those runs; the scorecard's block, its known differences and the verdicts
+of the prose, checked against the committed ``docs/results/experiments*.json`` (fast; whether
+those are what the experiments give now is ``make docs-check``).
+"""
+
+from dataclasses import replace
+import json
 import math
 from pathlib import Path
 import re
 
 from hydro_force_control.sim.simulation import Trace, TRACE_FIELDS
-from hydro_force_control.study.experiments import (EXPERIMENT_IDS, experiment_path,
-                                                   load_experiment, RunResult)
+from hydro_force_control.study import markers, results
+from hydro_force_control.study.experiments import (collect, DOC_BLOCKS, EXPERIMENT_IDS,
+                                                   load_experiments, run_experiment, RunResult)
+from hydro_force_control.study.experiments import summary as study_summary
 from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.study.scorecard import (at_least, at_most, claim_ids, CLAIMS, no_relief,
                                                  reading, score, scorecard_table, summary,
@@ -39,13 +49,14 @@ def perfect_run(label, scenario):
     return RunResult(label, scenario, trace, evaluate(trace, scenario), 0.0)
 
 
+def perfect_runs():
+    """Return ``[(Experiment, [perfect RunResult, ...]), ...]`` of E0-E5."""
+    return [(e, [perfect_run(label, s) for label, s in e.runs]) for e in load_experiments()]
+
+
 @pytest.fixture(scope='module')
 def perfect():
-    out = {}
-    for exp_id in EXPERIMENT_IDS:
-        experiment = load_experiment(experiment_path(exp_id))
-        out[exp_id] = [perfect_run(label, s) for label, s in experiment.runs]
-    return {r.claim.id: r for r in score(out)}
+    return {r.claim.id: r for r in score({e.id: ran for e, ran in perfect_runs()})}
 
 
 def test_claims_have_unique_ids_and_name_known_experiments():
@@ -96,42 +107,153 @@ def test_margins_are_signed_distances_in_units_of_the_scale():
 
 
 def test_scorecard_file_lists_every_claim(tmp_path, perfect):
-    results = list(perfect.values())
-    path = write_scorecard(tmp_path, results, preset='ideal')
+    claim_results = list(perfect.values())
+    path = write_scorecard(tmp_path, claim_results, preset='ideal')
     text = path.read_text()
-    held, total, _ = summary(results)
+    held, total, _ = summary(claim_results)
     assert f'{held} of {total} claims hold' in text and '`ideal`' in text
     for claim_id in claim_ids():
         assert f'| {claim_id} |' in text
-    assert scorecard_table(results).count('\n') == total + 1
+    assert scorecard_table(claim_results).count('\n') == total + 1
 
 
-def failing_in_docs():
-    text = (ROOT / 'docs' / 'experiments' / 'scorecard.md').read_text()
-    return re.findall(r'^\| (E\d\([a-z]\)) \|.*\| \*\*no\*\* \|$', text, re.M)
+# ---------------------------------------------------------------- the study's summary
+@pytest.fixture(scope='module')
+def done():
+    ran = perfect_runs()
+    # E0 for real (two 1 s open-loop runs, a fraction of a second): the summary of real runs.
+    ran[0] = (ran[0][0], run_experiment(ran[0][0]))
+    return ran
 
 
-def test_readme_known_differences_list_every_claim_the_shipped_scorecard_fails():
-    readme = (ROOT / 'README.md').read_text()
-    start = readme.index('### Known differences from the paper')
-    section = readme[start:readme.index('\n## ', start)]
-    missing = [c for c in failing_in_docs() if f'**{c}**' not in section]
-    assert not missing, f'README known differences omit {missing}'
+@pytest.fixture(scope='module')
+def values(done):
+    return study_summary(collect(done))
 
 
-def test_readme_scorecard_table_is_the_shipped_scorecard():
-    # The README shows the table of docs/experiments/scorecard.md (claim, reading, measured,
-    # holds); both come from the same `experiments all` run.
-    def rows(text, columns):
-        out = {}
-        for line in text.splitlines():
-            line = re.sub(r'<!-- /?fig(:[a-z0-9_]+)? -->', '', line)   # study.figures markers
-            if re.match(r'^\| E\d\([a-z]\) \|', line):
-                cells = [c.strip() for c in re.split(r'(?<!\\)\|', line.strip().strip('|'))]
-                if len(cells) == columns:
-                    out[cells[0]] = (cells[-3], cells[-2], cells[-1])
-        return out
-    docs = rows((ROOT / 'docs' / 'experiments' / 'scorecard.md').read_text(), 5)
-    readme = rows((ROOT / 'README.md').read_text(), 4)
-    assert set(docs) == set(claim_ids())
-    assert readme == docs
+def test_the_summary_names_every_value_with_a_unit_and_holds_the_scorecard(values):
+    data = results.to_data('experiments', values)        # lower snake keys, JSON values
+    assert all(v.what for v in values.values())
+    assert {k: e['unit'] for k, e in data['values'].items() if k.endswith('_onset_delay')} \
+        == {'e0_u_minus_onset_delay': 's', 'e0_u_plus_onset_delay': 's'}
+    rows = values['claims'].value
+    assert [r['claim'] for r in rows] == list(claim_ids())
+    assert [r['reading'] for r in rows] == [c.reading for c in CLAIMS]
+    assert values['claims_held'].value == sum(r['holds'] for r in rows)
+    assert values['claims_total'].value == len(CLAIMS)
+    assert values['claims_failing'].value == [r['claim'] for r in rows if not r['holds']]
+    assert all(r['holds'] == (r['margin'] > 0.0) for r in rows)
+
+
+def test_the_summary_reads_the_runs(done, values):
+    e0 = {r.label: r for r in done[0][1]}
+    assert values['e0_u_plus_onset_delay'].value == e0['u=+1'].metrics['onset_delays'][0]
+    assert 0.02 <= values['e0_u_minus_onset_delay'].value <= 0.04
+    # A perfect force: no loss, every step settles at once, the position follows f_d / K_r.
+    assert values['e1_rubber_contact_losses'].value == 0
+    assert values['e1_steel_settling_times'].value == [0.0, 0.0, 0.0]
+    assert values['e1_rubber_position_swing'].value == pytest.approx(1.0, rel=1e-3)
+    assert values['e1_steel_position_swing'].value == pytest.approx(0.5, rel=1e-3)
+    assert values['e3_td_0p6_steady_rms'].value == [0.0] * 4
+    assert values['e5a_gain_range'].value == pytest.approx([1.0, 1.0], abs=1e-3)
+    assert values['e4_td_0p6_est_0p9_tracking_error'].value == pytest.approx(0.0)
+
+
+def test_a_changed_run_changes_its_values_and_the_claims(done, values):
+    # Steel's rod moves twice as far per newton: its swing doubles and claim E1(e) (0.4-0.6 mm)
+    # no longer holds; rubber's numbers stay.
+    ran = [(e, list(r)) for e, r in done]
+    e1 = next(i for i, (e, _) in enumerate(ran) if e.id == 'E1')
+    steel = next(i for i, r in enumerate(ran[e1][1]) if r.label == 'steel')
+    old = ran[e1][1][steel]
+    p0 = old.scenario.plant.contact_position
+    trace = replace(old.trace, position=p0 + 2.0 * (old.trace.position - p0))
+    ran[e1][1][steel] = RunResult('steel', old.scenario, trace,
+                                  evaluate(trace, old.scenario), 0.0)
+    changed = study_summary(collect(ran))
+    assert changed['e1_steel_position_swing'].value == pytest.approx(1.0, rel=1e-3)
+    assert changed['e1_rubber_position_swing'] == values['e1_rubber_position_swing']
+    assert changed['claims_held'].value == values['claims_held'].value - 1
+    assert 'E1(e)' in changed['claims_failing'].value
+    assert 'E1(e)' not in values['claims_failing'].value
+
+
+def test_the_summary_needs_every_experiment(done):
+    with pytest.raises(ValueError, match='needs every one of E0, E1, E2, E3, E4, E5; ran: E0, E1'):
+        study_summary(collect(done[:2]))
+
+
+def test_the_scorecard_block_is_one_row_per_claim_of_the_scorecard(values):
+    study, render = DOC_BLOCKS['scorecard-table']
+    assert study == 'experiments'
+    data = results.to_data('experiments', values)['values']
+    lines = render({k: e['value'] for k, e in data.items()}).splitlines()
+    assert len(lines) == 2 + len(CLAIMS)
+    for line, claim, row in zip(lines[2:], CLAIMS, values['claims'].value):
+        assert line.startswith(f'| {claim.id} | {claim.reading.replace("|", chr(92) + "|")} |')
+        assert line.endswith('| yes |' if row['holds'] else '| **no** |')
+
+
+# ---------------------------------------------------------------- the committed results
+def committed(name='experiments'):
+    return results.load(name)
+
+
+def test_the_committed_scorecard_is_of_the_claims_of_the_code():
+    # docs/scorecard.md shows the block of the committed claims: they are this code's claims,
+    # readings and all (a claim added or reworded needs `make docs`).
+    values = committed()
+    assert [(r['claim'], r['reading']) for r in values['claims']] \
+        == [(c.id, c.reading) for c in CLAIMS]
+    assert values['claims_held'] == sum(r['holds'] for r in values['claims'])
+    keys = {m.key for m in markers.parse((ROOT / 'docs' / 'scorecard.md').read_text())}
+    assert {'scorecard-table', 'experiments.claims_held', 'experiments.claims_total'} <= keys
+
+
+def test_the_known_differences_list_every_claim_the_committed_scorecard_fails():
+    text = (ROOT / 'docs' / 'scorecard.md').read_text()
+    start = text.index('## Known differences from the paper')
+    listed = re.findall(r'^- \*\*(E\d\([a-z]\))\*\*', text[start:], re.M)
+    assert listed == committed()['claims_failing']
+
+
+def test_the_shipped_report_is_the_committed_study():
+    # docs/experiments/ is `experiments all --out docs/experiments`: the same run as
+    # docs/results/experiments.json, and its scorecard.md shows the same readings.
+    shipped = ROOT / 'docs' / 'experiments'
+    assert json.loads((shipped / 'results.json').read_text()) == results.load_data('experiments')
+    text = (shipped / 'scorecard.md').read_text()
+    for row in committed()['claims']:
+        holds = 'yes' if row['holds'] else r'\*\*no\*\*'
+        measured = re.escape(row['measured'].replace('|', '\\|'))
+        assert re.search(rf'^\| {re.escape(row["claim"])} \|.*\| {measured} \| {holds} \|$',
+                         text, re.M), row['claim']
+
+
+def test_the_verdicts_of_the_prose_on_paper_lab():
+    v = committed()
+    # README: at 0.6 s no B_x settles (E2).
+    assert all(v[f'e2_td_0p6_bx_{bx}_settling_time_max'] is None for bx in ('1e4', '5e4', '1e5'))
+    # scorecard.md E3(f): larger swing at 1.2 s, but fewer than 3 band crossings per step.
+    assert v['e3_td_1p2_swing'] > max(v['e3_td_0p3_swing'], v['e3_td_0p6_swing'])
+    assert v['e3_td_1p2_band_crossings'] < 3.0
+    # E4(b): the tracking error grows monotonically with T^_d (T_d = 0.6 s).
+    estimates = ('0p3', '0p4', '0p5', '0p6', '0p7', '0p8', '0p9')
+    errors = [v[f'e4_td_0p6_est_{e}_tracking_error'] for e in estimates]
+    assert errors == sorted(errors) and len(set(errors)) == len(errors)
+    # E5(b): the gain falls further above 0.25 Hz, so E5(c) holds.
+    assert v['e5b_gain_0p4hz'] < v['e5b_gain_0p2hz'] and 'E5(c)' not in v['claims_failing']
+    # The first impact overshoots, more the longer the deadtime (docs/paper-notes.md, 2.).
+    first = [v[f'e3_td_{t}_first_overshoot_pct'] for t in ('0p3', '0p6', '1p2')]
+    assert 0.0 < first[0] < first[1] < first[2]
+
+
+def test_the_verdicts_of_the_prose_on_ideal():
+    # docs/calibration.md: on `ideal` E1 limit-cycles where paper_lab converges, the first
+    # impact at 0.3 s reaches the relief, steel at 0.6 s bounces and E5(b) resonates.
+    ideal, lab = committed('experiments_ideal'), committed()
+    assert ideal['e1_rubber_oscillation_max'] > 100.0 > 15.0 > lab['e1_rubber_oscillation_max']
+    assert ideal['e1_steel_contact_losses'] >= 3
+    assert ideal['e3_td_0p3_relief_fraction'] > 0.0
+    assert ideal['e3_td_0p6_steel_contact_losses'] >= 3
+    assert ideal['e5b_gain_0p4hz'] > 1.0
