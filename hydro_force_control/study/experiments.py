@@ -271,7 +271,7 @@ E5_LABELS = {'e5a': scorecard.E5A, 'e5b': scorecard.E5B}
 
 
 def _tag(x):
-    """Return a seconds value as a key fragment: 0.3 -> '0p3', 0.125 -> '0p125'."""
+    """Return a number as a key fragment: 0.3 -> '0p3', 0.125 -> '0p125'."""
     return f'{x:g}'.replace('.', 'p')
 
 
@@ -315,92 +315,96 @@ def summary(result):
     return out
 
 
+#: What the summary names of a run's metrics (``metrics.evaluate``): name -> (the metric,
+#: unit, what it is).
+RUN_METRICS = {
+    'contact_losses': ('contact_losses', '', 'contact losses'),
+    'relief_fraction': ('relief_fraction', '', 'fraction of the run at a relief pressure'),
+    'settling_time_max': ('settling_time_max', 's',
+                          'longest settling time of a plateau (None: one never settles)'),
+    'overshoot_max_pct': ('overshoot_max_pct', '%', 'largest overshoot of a plateau'),
+    'first_overshoot_pct': ('first_overshoot_pct', '%',
+                            'overshoot of the first 200 N step (the first impact)'),
+    'steady_rms_max': ('steady_rms_max', 'N', 'largest steady RMS error of a plateau'),
+    'oscillation_max': ('oscillation_max', 'N',
+                        'largest steady oscillation (half peak-to-peak)'),
+    'oscillation_frequency': ('frequency', 'Hz', 'frequency of the plateau that oscillates most'),
+}
+#: What the summary names of the scorecard's readings of a step run: name -> (reading, unit,
+#: what it is); each over the 500 N steps (every plateau after the first).
+RUN_READINGS = {
+    'settling_times': (scorecard.settling_times, 's', 'settling time of each 500 N step'),
+    'settling_time_mean': (lambda *a: scorecard.mean_nan(scorecard.settling_times(*a)), 's',
+                           'mean settling time of the 500 N steps (None: one never settles)'),
+    'swing': (scorecard.swing, 'N', 'RMS error about the target once reached, 500 N steps'),
+    'band_crossings': (scorecard.band_crossings, '',
+                       'settling-band crossings per 500 N step (mean)'),
+    'tracking_error': (scorecard.tracking_error, 'N',
+                       'RMS error from the deadtime after each 500 N step to its end'),
+}
+
+
+def _put_run(put, runs, key, exp_id, label, metrics=(), readings=()):
+    """Put the ``metrics`` and ``readings`` of run ``label`` of ``exp_id`` as ``key_<name>``."""
+    m = runs.metrics(exp_id, label)
+    for name in metrics:
+        metric, unit, what = RUN_METRICS[name]
+        put(f'{key}_{name}', m[metric], unit, f'{exp_id} {label}: {what}')
+    for name in readings:
+        read, unit, what = RUN_READINGS[name]
+        put(f'{key}_{name}', read(runs, exp_id, label), unit, f'{exp_id} {label}: {what}')
+
+
 def _e0_e1(runs, put):
     for tag, label in (('u_minus', 'u=-1'), ('u_plus', 'u=+1')):
         delays = runs.metrics('E0', label)['onset_delays']
         put(f'e0_{tag}_onset_delay', delays[0] if delays else math.nan, 's',
             f'E0 {label}: motion onset after the command step')
     for env in ('rubber', 'steel'):
-        m = runs.metrics('E1', env)
-        put(f'e1_{env}_contact_losses', m['contact_losses'], '', f'E1 {env}: contact losses')
-        put(f'e1_{env}_settling_time_max', m['settling_time_max'], 's',
-            f'E1 {env}: longest settling time of any plateau (None: one never settles)')
-        put(f'e1_{env}_settling_times', scorecard.settling_times(runs, 'E1', env), 's',
-            f'E1 {env}: settling time of each 500 N step')
-        put(f'e1_{env}_steady_rms_max', m['steady_rms_max'], 'N',
-            f'E1 {env}: largest steady RMS error of a plateau')
-        put(f'e1_{env}_oscillation_max', m['oscillation_max'], 'N',
-            f'E1 {env}: largest steady oscillation (half peak-to-peak)')
-        put(f'e1_{env}_oscillation_frequency', m['frequency'], 'Hz',
-            f'E1 {env}: frequency of the plateau that oscillates most')
+        _put_run(put, runs, f'e1_{env}', 'E1', env,
+                 ('contact_losses', 'settling_time_max', 'steady_rms_max', 'oscillation_max',
+                  'oscillation_frequency'), ('settling_times',))
         put(f'e1_{env}_position_swing', scorecard.position_swing(runs, env), 'mm',
             f'E1 {env}: rod position change between the 700 N and 200 N plateaus')
 
 
 def _e2_e3(runs, put):
     for tag, label in E2_LABELS.items():
-        m = runs.metrics('E2', label)
-        put(f'e2_{tag}_contact_losses', m['contact_losses'], '', f'E2 {label}: contact losses')
-        put(f'e2_{tag}_settling_time_max', m['settling_time_max'], 's',
-            f'E2 {label}: longest settling time of any plateau (None: one never settles)')
-        put(f'e2_{tag}_settling_time_mean',
-            scorecard.mean_nan(scorecard.settling_times(runs, 'E2', label)), 's',
-            f'E2 {label}: mean settling time of the 500 N steps (None: one never settles)')
-        put(f'e2_{tag}_overshoot_max_pct', m['overshoot_max_pct'], '%',
-            f'E2 {label}: largest overshoot of a plateau')
-        put(f'e2_{tag}_oscillation_max', m['oscillation_max'], 'N',
-            f'E2 {label}: largest steady oscillation (half peak-to-peak)')
+        _put_run(put, runs, f'e2_{tag}', 'E2', label,
+                 ('contact_losses', 'settling_time_max', 'overshoot_max_pct', 'oscillation_max'),
+                 ('settling_time_mean',))
     for tag, label in E3_LABELS.items():
-        m = runs.metrics('E3', label)
+        _put_run(put, runs, f'e3_{tag}', 'E3', label,
+                 ('contact_losses', 'relief_fraction', 'first_overshoot_pct', 'steady_rms_max'),
+                 ('settling_time_mean', 'swing', 'band_crossings'))
         plateaus = runs.plateaus('E3', label)
-        put(f'e3_{tag}_contact_losses', m['contact_losses'], '', f'E3 {label}: contact losses')
-        put(f'e3_{tag}_relief_fraction', m['relief_fraction'], '',
-            f'E3 {label}: fraction of the run at a relief pressure')
-        put(f'e3_{tag}_first_overshoot_pct', m['first_overshoot_pct'], '%',
-            f'E3 {label}: overshoot of the first 200 N step (the first impact)')
-        put(f'e3_{tag}_steady_rms_max', m['steady_rms_max'], 'N',
-            f'E3 {label}: largest steady RMS error of a plateau')
         put(f'e3_{tag}_steady_rms', [p['steady_rms'] for p in plateaus], 'N',
             f'E3 {label}: steady RMS error of each of the four plateaus')
         put(f'e3_{tag}_steady_bias_200n_first', plateaus[0]['steady_bias'], 'N',
             f'E3 {label}: steady bias of the first 200 N plateau (2-7 s)')
         put(f'e3_{tag}_steady_bias_200n_second', plateaus[2]['steady_bias'], 'N',
             f'E3 {label}: steady bias of the 200 N plateau after the step down (12-17 s)')
-        put(f'e3_{tag}_settling_time_mean',
-            scorecard.mean_nan(scorecard.settling_times(runs, 'E3', label)), 's',
-            f'E3 {label}: mean settling time of the 500 N steps (None: one never settles)')
         put(f'e3_{tag}_settling_time_step_down', plateaus[2]['settling_time'], 's',
             f'E3 {label}: settling time of the step down to 200 N (None: never)')
-        put(f'e3_{tag}_swing', scorecard.swing(runs, 'E3', label), 'N',
-            f'E3 {label}: RMS error about the target once reached, 500 N steps')
-        put(f'e3_{tag}_band_crossings', scorecard.band_crossings(runs, 'E3', label), '',
-            f'E3 {label}: settling-band crossings per 500 N step (mean)')
 
 
 def _e4_e5(runs, put):
     for td, estimates in scorecard.E4_ESTIMATES.items():
-        errors = {}
         for est in estimates:
             label = scorecard.e4_label(td, est)
             tag = f'e4_td_{_tag(td)}_est_{est:.1f}'.replace('.', 'p')
-            errors[est] = scorecard.tracking_error(runs, 'E4', label)
-            put(f'{tag}_tracking_error', errors[est], 'N',
-                f'E4 {label}: RMS error from the deadtime after each 500 N step to its end')
-            put(f'{tag}_swing', scorecard.swing(runs, 'E4', label), 'N',
-                f'E4 {label}: RMS error about the target once reached, 500 N steps')
+            _put_run(put, runs, tag, 'E4', label, ('contact_losses',),
+                     ('tracking_error', 'swing'))
             put(f'{tag}_bias_200n', scorecard.low_plateau_bias(runs, td, est), 'N',
                 f'E4 {label}: steady |bias| of the 200 N plateau (12-17 s)')
-            put(f'{tag}_contact_losses', runs.metrics('E4', label)['contact_losses'], '',
-                f'E4 {label}: contact losses')
-        put(f'e4_td_{_tag(td)}_best_estimate', min(errors, key=errors.get), 's',
+        best = min(estimates, key=lambda e: scorecard.tracking_error(
+            runs, 'E4', scorecard.e4_label(td, e)))
+        put(f'e4_td_{_tag(td)}_best_estimate', best, 's',
             f'E4 T_d = {td:g} s: the T^_d with the smallest tracking error')
     for tag, label in E5_LABELS.items():
-        m = runs.metrics('E5', label)
-        cycles = m['chirp']
+        _put_run(put, runs, tag, 'E5', label, ('contact_losses', 'relief_fraction'))
+        cycles = runs.metrics('E5', label)['chirp']
         gains, phases = [c['gain'] for c in cycles], [c['phase_deg'] for c in cycles]
-        put(f'{tag}_contact_losses', m['contact_losses'], '', f'E5 {label}: contact losses')
-        put(f'{tag}_relief_fraction', m['relief_fraction'], '',
-            f'E5 {label}: fraction of the run at a relief pressure')
         put(f'{tag}_gain_range', [min(gains), max(gains)], '',
             f'E5 {label}: smallest and largest gain |F|/|F_d| of a chirp cycle')
         put(f'{tag}_phase_min', min(phases), 'deg',
