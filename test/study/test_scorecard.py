@@ -221,10 +221,10 @@ def test_the_shipped_report_is_the_committed_study():
     # docs/experiments/ is `experiments all --out docs/experiments`: the same run as
     # docs/results/experiments.json, and its scorecard.md shows the same readings.
     shipped = ROOT / 'docs' / 'experiments'
+    stale = ('docs/experiments/ and docs/results/ are of different runs: run '
+             '`experiments all --out docs/experiments` and `make docs`')
     assert json.loads((shipped / 'results.json').read_text()) \
-        == results.load_data('experiments'), ('docs/experiments/ and docs/results/ are of '
-                                               'different runs: run `experiments all --out '
-                                               'docs/experiments` and `make docs`')
+        == results.load_data('experiments'), stale
     text = (shipped / 'scorecard.md').read_text()
     for row in committed()['claims']:
         holds = 'yes' if row['holds'] else r'\*\*no\*\*'
