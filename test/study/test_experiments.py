@@ -27,7 +27,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope='module')
 def study():
-    return results.run_study('experiments')
+    # The arguments of results.fresh_data's call (name, jobs): functools.cache keys on them as
+    # given, so a session with make docs-check's test shares this run.
+    return results.run_study('experiments', 2)
 
 
 @pytest.fixture(scope='module')
@@ -232,8 +234,8 @@ def test_halving_the_plant_step_changes_the_e1_force_trace_by_under_1pct_of_the_
 # ---------------------------------------------------------------- the scorecard
 # The paper's claims that the shipped preset does not meet, and why (docs/scorecard.md, "Known
 # differences", gives the numbers). Each is a strict xfail: a change that makes it hold shows up
-# as XPASS and fails, so this list and the docs have to follow; test_scorecard.py checks that
-# it is the committed results' list of failing claims.
+# as XPASS and fails, so this list and the docs have to follow (the test below: it is the
+# committed results' list of failing claims).
 KNOWN_DIFFERENCES = {
     'E1(c)': 'the loop is well damped at B_x = 1e4 (E2(c) needs it): the steps settle faster',
     'E3(c)': 'at 0.6 s the first impact leaves a bias on the first 200 N plateau',

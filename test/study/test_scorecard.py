@@ -254,8 +254,12 @@ def test_the_verdicts_of_the_prose_on_paper_lab():
 def test_the_verdicts_of_the_prose_on_ideal():
     # docs/calibration.md: on `ideal` E1 limit-cycles where paper_lab converges, the first
     # impact at 0.3 s reaches the relief, steel at 0.6 s bounces and E5(b) resonates.
+    # (Design note section 4: with B_x = 1e4 and the rig's 0.03 s the model-matched plant's
+    # linear loop is past its delay margin, ~0.035 s.)
     ideal, lab = committed('experiments_ideal'), committed()
-    assert ideal['e1_rubber_oscillation_max'] > 100.0 > 15.0 > lab['e1_rubber_oscillation_max']
+    for env in ('rubber', 'steel'):
+        assert ideal[f'e1_{env}_oscillation_max'] > 100.0, env
+        assert lab[f'e1_{env}_oscillation_max'] < 15.0, env
     assert ideal['e1_steel_contact_losses'] >= 3
     assert ideal['e3_td_0p3_relief_fraction'] > 0.0
     assert ideal['e3_td_0p6_steel_contact_losses'] >= 3
