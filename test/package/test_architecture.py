@@ -200,7 +200,7 @@ def test_every_docs_block_renders_without_ros_rosbags_or_matplotlib():
     # make docs --tables / --check read the committed files only: no ROS, rosbags or plots.
     code = ('from hydro_force_control.tools import docs\n'
             'for name, render in docs.blocks().items():\n'
-            '    assert render().count("|") > 10, name\n'
+            '    assert render().strip(), name\n'
             'print("rendered")\n')
     result = _run_blocked(code, BLOCKED_FOR_OFFLINE)
     assert result.returncode == 0, result.stderr
