@@ -287,7 +287,7 @@ def replay_speed():
 
 def _lockstep_run(seconds, record):
     """Return (real-time factor, bag messages missing) of a single-process lockstep E3 run."""
-    from hydro_force_control.tools import bringup
+    from hydro_force_control.tools import bringup_engine
     scenario = replace(Scenario.from_yaml(str(ROOT / 'config' / 'scenarios' / 'E3.yaml')),
                        deadtime=0.3, duration=seconds)
     steps = int(round(seconds / scenario.controller.period))
@@ -299,11 +299,11 @@ def _lockstep_run(seconds, record):
             marks['first'] = (time.monotonic(), n)
         if n >= steps - 10 and 'last' not in marks:
             marks['last'] = (time.monotonic(), n)
-    bringup.run({}, scenario, lockstep=True, progress=progress, single_process=True,
-                record=record)
+    result = bringup_engine.run({}, scenario, lockstep=True, progress=progress,
+                                single_process=True, record=record)
     (t0, n0), (t1, n1) = marks['first'], marks['last']
     factor = (n1 - n0) * scenario.controller.period / (t1 - t0)
-    missing = sum(bringup.run.bag_missing.values()) if record is not None else 0
+    missing = sum(result.bag_missing.values()) if record is not None else 0
     return factor, missing
 
 

@@ -145,7 +145,7 @@ def _number(values, key):
 
 
 def _flood_once(bench, rate, seconds, deadtime, tmp, bare=False, **relay_parameters):
-    from hydro_force_control.ros.nodes.common import qos
+    from hydro_force_control.ros.nodes.topics import qos
     from std_msgs.msg import Float64
     load = os.getloadavg()[0]
     if bare:

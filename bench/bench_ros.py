@@ -195,7 +195,7 @@ class BackgroundLoad:
 
 class _Io:
     def __init__(self, context):
-        from hydro_force_control.ros.nodes.common import drop_event_handlers
+        from hydro_force_control.ros.nodes.qos_watch import drop_event_handlers
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import FluidPressure, JointState
@@ -406,7 +406,7 @@ def lockstep_factor(executor_kind=None, single_process=False, steps=LOCKSTEP_STE
     """
     from hydro_force_control.sim.scenario import Scenario
     from hydro_force_control.target import TargetProfile
-    from hydro_force_control.tools import bringup
+    from hydro_force_control.tools import bringup_engine
     duration = steps * PERIOD
     scenario = replace(Scenario(), deadtime=deadtime, duration=duration, start_time=0.5,
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 5.0]))
@@ -419,8 +419,8 @@ def lockstep_factor(executor_kind=None, single_process=False, steps=LOCKSTEP_STE
         if n >= steps - 10 and 'last' not in marks:
             marks['last'] = (time.monotonic(), n, _children_cpu_seconds())
     with _Environment(HFC_EXECUTOR=executor_kind, RMW_FASTRTPS_PUBLICATION_MODE=publication):
-        bringup.run({}, scenario, lockstep=True, progress=progress,
-                    single_process=single_process)
+        bringup_engine.run({}, scenario, lockstep=True, progress=progress,
+                           single_process=single_process)
     (t0, n0, c0), (t1, n1, c1) = marks['first'], marks['last']
     return (n1 - n0) * PERIOD / (t1 - t0), (c1 - c0) / (n1 - n0) * 1e3
 
@@ -436,7 +436,7 @@ def echo_main(argv):
     sensors and the target (as the real-time controller does, on the SingleThreadedExecutor).
     """
     import rclpy
-    from hydro_force_control.ros.nodes.common import qos
+    from hydro_force_control.ros.nodes.topics import qos
     from rclpy.node import Node
     from sensor_msgs.msg import FluidPressure, JointState
     from std_msgs.msg import Float64
@@ -472,8 +472,8 @@ def echo_main(argv):
 def _spin_bare(nodes, kind):
     """Spin bare floor nodes as the package's nodes spin (no QoS event handlers); return 0."""
     import rclpy
-    from hydro_force_control.ros.nodes.common import (add_to_executor, drop_event_handlers,
-                                                      make_executor, spin_once)
+    from hydro_force_control.ros.nodes.executors import add_to_executor, make_executor, spin_once
+    from hydro_force_control.ros.nodes.qos_watch import drop_event_handlers
     from rclpy.executors import ExternalShutdownException
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -506,7 +506,7 @@ def ring_nodes(roles, steps, clock):
     command. With ``clock`` the controller and relay run on sim time (a /clock subscription
     each, as lockstep was before). Default nodes (parameter services on).
     """
-    from hydro_force_control.ros.nodes.common import qos
+    from hydro_force_control.ros.nodes.topics import qos
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
@@ -628,7 +628,7 @@ def ring_factor(events, clock, single_process, steps=LOCKSTEP_STEPS, publication
 
 def _ring_factor(events, clock, single_process, steps):
     import rclpy
-    from hydro_force_control.ros.nodes.common import add_to_executor, make_executor
+    from hydro_force_control.ros.nodes.executors import add_to_executor, make_executor
     from rclpy.context import Context
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -716,7 +716,7 @@ def bench_lockstep():
 def main():
     """Run every ROS benchmark and print the figures; return them as a dict."""
     import rclpy
-    from hydro_force_control.ros.nodes.common import add_to_executor, make_executor
+    from hydro_force_control.ros.nodes.executors import add_to_executor, make_executor
     from rclpy.context import Context
     print(f'ROS benchmarks ({os.cpu_count()} cores; each line: figure | floor: a bare rclpy '
           'process doing the same messaging | ratio to the floor | goal | 1-min load average)',

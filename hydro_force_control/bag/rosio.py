@@ -82,7 +82,7 @@ def make_executor(context):
 
     The EventsExecutor runs callbacks in arrival order (what sim-time stamps rely on, see
     :class:`BagRecorder`) at about a quarter of the CPU per message. The environment variable
-    ``HFC_EXECUTOR=single_threaded`` (the nodes' switch, ``ros.nodes.common``) picks the
+    ``HFC_EXECUTOR=single_threaded`` (the nodes' switch, ``ros.nodes.executors``) picks the
     other; the recorder has no subscription callback that takes the message info and no timer
     that is reset, which rclpy 7.1.6's EventsExecutor gets wrong.
     """

@@ -31,7 +31,7 @@ def test_check_finite_returns_a_float_or_names_the_value():
 
 def _sites():
     """Every input check that used to be its own copy, as ``name -> accepts(value)``."""
-    from hydro_force_control.ros.nodes.common import finite
+    from hydro_force_control.ros.nodes.messages import finite
     plant = HydraulicPlant(PlantParams.preset('ideal', environment='free'))
     model = QuasiStaticModel()
 
@@ -55,7 +55,7 @@ def _sites():
         'PlantParams field': accepts(lambda v: PlantParams(mass=v)),
         'ActuatorParams field': accepts(lambda v: ActuatorParams(Q=v * 1e-4)
                                         if is_finite_number(v) else ActuatorParams(Q=v)),
-        'node common.finite': lambda v: finite(v),
+        'node messages.finite': lambda v: finite(v),
     }
 
 

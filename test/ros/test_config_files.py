@@ -18,7 +18,7 @@ from hydro_force_control.ros.parameters import (controller_specs, dataclass_from
                                                 plant_specs, relay_specs)
 from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
-from hydro_force_control.tools import bringup
+from hydro_force_control.tools import bringup_engine
 import pytest
 import yaml
 
@@ -120,7 +120,7 @@ def test_the_check_refuses_a_file_for_another_node():
 @pytest.mark.parametrize('lockstep', [False, True])
 def test_bringup_scenario_files_hold_only_declared_rows_of_the_right_type(tmp_path, lockstep):
     scenario = Scenario.from_yaml(CONFIG / 'scenarios' / 'E3.yaml')
-    files = bringup.scenario_params_files(scenario, tmp_path, lockstep)
+    files = bringup_engine.scenario_params_files(scenario, tmp_path, lockstep)
     for node, path in files.items():
         values, problems = file_problems(node, path.read_text())
         assert problems == [], f'{node}: ' + '; '.join(problems)

@@ -18,7 +18,7 @@ from hydro_force_control.ros.nodegraph import NODES, parameter_overrides, ros_ar
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.target import TargetProfile
-from hydro_force_control.tools import bringup
+from hydro_force_control.tools import bringup_engine
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -122,7 +122,8 @@ def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, a
                                           **extensions),
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 1.5]),
                        algorithm=algorithm[0], algorithm_options=algorithm[1])
-    trace, metrics, codes = bringup.run({}, scenario, lockstep=True)
+    result = bringup_engine.run({}, scenario, lockstep=True)
+    trace, metrics, codes = result.trace, result.metrics, result.exit_codes
     offline = simulate(scenario)
     assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
     assert len(trace) == len(offline) == scenario.steps

@@ -20,7 +20,7 @@ from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.study import identify as sid
 from hydro_force_control.study.metrics import evaluate
 from hydro_force_control.target import TargetProfile
-from hydro_force_control.tools import bringup
+from hydro_force_control.tools import bringup_engine
 import numpy as np
 import pytest
 
@@ -71,8 +71,9 @@ def test_identify_recipe_end_to_end_in_lockstep(tmp_path):
     closed = replace(scenario, controller=config.controller, actuator=config.actuator,
                      algorithm='paper', algorithm_options=(), start_time=0.5, duration=8.0,
                      target=TargetProfile.steps([0.0, 400.0], [0.0, 0.5]), name='tuned')
-    trace, metrics, codes = bringup.run({'controller_params': str(out / 'controller.yaml')},
-                                        closed, lockstep=True)
+    result = bringup_engine.run({'controller_params': str(out / 'controller.yaml')}, closed,
+                                lockstep=True)
+    trace, metrics, codes = result.trace, result.metrics, result.exit_codes
     assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
     assert metrics['contact_losses'] == 0
     assert abs(metrics['plateaus'][-1]['steady_bias']) < 10.0

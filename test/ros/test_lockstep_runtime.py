@@ -18,11 +18,11 @@ import time
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
-from hydro_force_control.ros.nodes import common
+from hydro_force_control.ros.nodes import clock, executors, process
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.target import TargetProfile
-from hydro_force_control.tools import bringup
+from hydro_force_control.tools import bringup_engine
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -50,7 +50,8 @@ def _scenario(duration=3.0):
 
 def test_single_process_lockstep_run_reproduces_the_offline_trace():
     scenario = _scenario()
-    trace, metrics, codes = bringup.run({}, scenario, lockstep=True, single_process=True)
+    result = bringup_engine.run({}, scenario, lockstep=True, single_process=True)
+    trace, metrics, codes = result.trace, result.metrics, result.exit_codes
     offline = simulate(scenario)
     assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
     assert len(trace) == len(offline) == scenario.steps
@@ -67,9 +68,9 @@ def test_single_process_lockstep_run_reproduces_the_offline_trace():
 def test_single_process_refuses_a_misspelled_parameter_in_one_line(tmp_path):
     params = tmp_path / 'controller.yaml'
     params.write_text('controller:\n  ros__parameters:\n    proxy_viscosty: 30000.0\n')
-    with pytest.raises(bringup.BringupError) as e:
-        bringup.run({'controller_params': str(params)}, _scenario(1.0), lockstep=True,
-                    single_process=True)
+    with pytest.raises(bringup_engine.BringupError) as e:
+        bringup_engine.run({'controller_params': str(params)}, _scenario(1.0), lockstep=True,
+                           single_process=True)
     text = str(e.value)
     assert text.startswith('controller: ') and 'proxy_viscosty' in text and '\n' not in text
 
@@ -142,7 +143,7 @@ def test_a_callback_that_takes_the_message_info_runs_on_the_events_executor(ros)
     ros.executor.remove_node(node)
     executor = EventsExecutor(context=ros.context)
     try:
-        assert common.add_to_executor(executor, 'events', node) == 1
+        assert executors.add_to_executor(executor, 'events', node) == 1
         end = time.monotonic() + 10.0
         while not got and time.monotonic() < end:
             pub.publish(Float64(data=1.5))
@@ -159,21 +160,21 @@ def test_stamp_clock_replaces_the_clock_subscription(ros):
     node = ros.add(Node('stamped', context=ros.context,
                         parameter_overrides=[Parameter('use_sim_time', value=True)]))
     assert any(s.topic_name == '/clock' for s in node.subscriptions)
-    clock = common.StampClock(node)
+    stamps = clock.StampClock(node)
     assert not any(s.topic_name == '/clock' for s in node.subscriptions)
     assert node.get_clock().now().nanoseconds == 0
-    clock.advance(Time(sec=12, nanosec=340_000_000))
+    stamps.advance(Time(sec=12, nanosec=340_000_000))
     assert node.get_clock().now().nanoseconds == 12_340_000_000
     relay = ros.add(Node('system_clocked', context=ros.context,
                          parameter_overrides=[Parameter('use_sim_time', value=True)]))
-    common.use_system_clock(relay)
+    clock.use_system_clock(relay)
     assert not any(s.topic_name == '/clock' for s in relay.subscriptions)
     assert abs(relay.get_clock().now().nanoseconds * 1e-9 - time.time()) < 60.0
 
 
 def test_an_unknown_executor_name_is_refused_in_one_line(processes):
     proc = processes.start('deadtime_relay', *_ros_args('deadtime_relay'),
-                           extra_env={common.EXECUTOR_ENV: 'evnts'})
+                           extra_env={executors.EXECUTOR_ENV: 'evnts'})
     assert proc.wait(timeout=30.0) == 2
     out = processes.output(proc)
     assert "HFC_EXECUTOR='evnts'" in out and 'Traceback' not in out
@@ -233,7 +234,7 @@ def test_freezing_the_start_up_objects_leaves_a_full_collection_little_to_scan()
     import gc
     keep = [[i] for i in range(20000)]
     try:
-        frozen = common.freeze_startup_objects()
+        frozen = process.freeze_startup_objects()
         assert frozen >= len(keep)
         # What a full collection scans now: only what was made after the freeze.
         assert len(gc.get_objects(generation=2)) < len(keep)
@@ -247,10 +248,12 @@ def test_single_process_records_every_step_in_simulated_time(tmp_path):
     from hydro_force_control.ros.interfaces import RECORD_REQUIRED
     scenario = _scenario(2.0)
     path = tmp_path / 'bag'
-    trace, _, codes = bringup.run({}, scenario, lockstep=True, single_process=True,
-                                  record=str(path))
-    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0, 'bag_record': 0}
-    assert bringup.run.bag_missing == {}
+    result = bringup_engine.run({}, scenario, lockstep=True, single_process=True,
+                                record=str(path))
+    trace = result.trace
+    assert result.exit_codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0,
+                                 'bag_record': 0}
+    assert result.bag_missing == {} and result.interrupted is None and result.malformed == 0
     rec = recording.Recording(path)
     steps = scenario.steps
     for topic in RECORD_REQUIRED:
@@ -278,7 +281,7 @@ def test_a_lockstep_bag_that_lacks_messages_is_reported(tmp_path):
     for k in range(10):
         w.write('/valve_command', k, data)
     w.close()
-    missing = bringup._bag_missing(path, 10)
+    missing = bringup_engine._bag_missing(path, 10)
     assert '/valve_command' not in missing
     assert missing['/plant/truth'] == 11 and missing['/head_pressure'] == 10
 

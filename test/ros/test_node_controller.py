@@ -238,7 +238,7 @@ def test_malformed_params_file_exits_nonzero_without_traceback(tmp_path):
 
 
 def test_qos_event_handlers_are_replaced_by_a_periodic_incompatibility_check(ros):
-    from hydro_force_control.ros.nodes.common import QosWatch
+    from hydro_force_control.ros.nodes.qos_watch import QosWatch
     from rclpy.event_handler import EventHandler
     node = ros.add(ControllerNode(context=ros.context))
     assert not [w for w in node.waitables if isinstance(w, EventHandler)]
@@ -331,7 +331,7 @@ def test_a_command_with_no_subscriber_is_reported(ros):
     ({'algorithm': 'pi', 'pi.integral_gain': -1.0}, 'integral_gain must be >= 0'),
 ])
 def test_algorithm_and_options_are_validated_at_start(ros, overrides, match):
-    from hydro_force_control.ros.nodes.common import ConfigError
+    from hydro_force_control.ros.nodes.errors import ConfigError
     with pytest.raises(ConfigError, match=match):
         Rig(ros, overrides)
 

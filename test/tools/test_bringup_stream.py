@@ -16,7 +16,7 @@ import sys
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.interfaces import TRUTH_FIELDS
 from hydro_force_control.sim.simulation import Trace, TRACE_FIELDS
-from hydro_force_control.tools import bringup
+from hydro_force_control.tools import bringup_recording
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -90,7 +90,7 @@ def recorded_run(rng, lockstep, steps=500, period=0.01):
 
 def write_rows(rows, path, width):
     """Record ``rows`` through a RowFile; return it."""
-    out = bringup.RowFile(path, width)
+    out = bringup_recording.RowFile(path, width)
     for seq, data in rows:
         out.append((float(seq), *data))
     out.close()
@@ -101,12 +101,13 @@ def write_rows(rows, path, width):
 def test_trace_from_the_files_equals_the_per_row_matching(tmp_path, monkeypatch, lockstep):
     rng = np.random.default_rng(7)
     states, truths = recorded_run(rng, lockstep)
-    monkeypatch.setattr(bringup.RowFile, 'ROWS_PER_WRITE', 37)
-    monkeypatch.setattr(bringup, 'TRACE_CHUNK', 64)    # several chunks, uneven last one
+    monkeypatch.setattr(bringup_recording.RowFile, 'ROWS_PER_WRITE', 37)
+    monkeypatch.setattr(bringup_recording, 'TRACE_CHUNK', 64)  # several chunks, uneven last one
     s = write_rows(states, tmp_path / 'state.f64', 1 + len(STATE_FIELDS))
     t = write_rows(truths, tmp_path / 'truth.f64', 1 + len(TRUTH_FIELDS))
     t0 = states[0][1][SI['t']]
-    trace = bringup.build_trace(s.rows(), t.rows(), 0.01, lockstep, t0, directory=tmp_path)
+    trace = bringup_recording.build_trace(s.rows(), t.rows(), 0.01, lockstep, t0,
+                                          directory=tmp_path)
     expected = reference_trace(states, truths, 0.01, lockstep, t0)
     assert isinstance(trace, Trace) and 100 < len(trace) < len(states) + 1
     for name in TRACE_FIELDS:
@@ -118,12 +119,12 @@ def test_trace_from_the_files_equals_the_per_row_matching(tmp_path, monkeypatch,
 
 def test_row_file_memory_is_bounded_by_its_write_buffer(tmp_path):
     width = 1 + len(STATE_FIELDS)
-    rows = bringup.RowFile(tmp_path / 'state.f64', width)
+    rows = bringup_recording.RowFile(tmp_path / 'state.f64', width)
     most = 0
-    for i in range(3 * bringup.RowFile.ROWS_PER_WRITE + 5):
+    for i in range(3 * bringup_recording.RowFile.ROWS_PER_WRITE + 5):
         rows.append([float(i)] * width)
         most = max(most, len(rows._buffer))
-    assert most <= bringup.RowFile.ROWS_PER_WRITE * width
+    assert most <= bringup_recording.RowFile.ROWS_PER_WRITE * width
     rows.flush()
     assert (tmp_path / 'state.f64').stat().st_size == rows.count * width * 8
     back = rows.rows()
@@ -132,7 +133,7 @@ def test_row_file_memory_is_bounded_by_its_write_buffer(tmp_path):
 
 
 def test_recorder_writes_each_message_to_disk_and_drops_malformed_ones(ros, tmp_path):
-    recorder = bringup.Recorder(ros.context, tmp_path)
+    recorder = bringup_recording.Recorder(ros.context, tmp_path)
     ros.add(recorder.node)
     io = ros.node('stream_io')
     reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)

@@ -8,7 +8,7 @@ a cycle does (plausibility, velocity, target clamp, fail-closed supervision, the
 step) is the control loop's, shared with ``simulate()`` and bag replay; this node converts
 messages, owns the timer and reports on ``/diagnostics``. In ``lockstep`` the cycle runs once
 per complete sensor set stamped by the plant instead of on the timer, so a run reproduces
-``simulate()``, and the node's time is the sensor stamps (``common.StampClock``: no ``/clock``
+``simulate()``, and the node's time is the sensor stamps (``clock.StampClock``: no ``/clock``
 subscription). It fails closed (u = 0, ERROR) when sensor data is stale, absent or
 implausible, when a cycle fails, and while another node publishes on ``valve_command``.
 """
@@ -18,11 +18,14 @@ import math
 
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.interfaces import COMMAND_TOPIC, service, STATE_TOPIC, TARGET_TOPIC
-from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
-                                                  drop_event_handlers, ERROR, OK, ParameterGlue,
-                                                  publisher, QosWatch, run, seconds,
-                                                  stamp_nanoseconds, StampClock, subscription,
-                                                  WARN)
+from hydro_force_control.ros.nodes.clock import StampClock
+from hydro_force_control.ros.nodes.errors import ConfigError
+from hydro_force_control.ros.nodes.messages import (diagnostic_array, ERROR, OK, seconds,
+                                                    stamp_nanoseconds, WARN)
+from hydro_force_control.ros.nodes.params import ParameterGlue
+from hydro_force_control.ros.nodes.process import run
+from hydro_force_control.ros.nodes.qos_watch import drop_event_handlers, QosWatch
+from hydro_force_control.ros.nodes.topics import publisher, subscription
 from hydro_force_control.ros.parameters import (build_controller_config as build_config,
                                                 controller_specs, make_loop)
 from hydro_force_control.supervisor import Throttle

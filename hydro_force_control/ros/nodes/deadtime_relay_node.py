@@ -40,10 +40,13 @@ import time
 from hydro_force_control.deadtime import (clamp_command, delay_samples, DelayLine, SequenceGaps,
                                           TimedDelayQueue)
 from hydro_force_control.ros.interfaces import COMMAND_TOPIC, DELAYED_COMMAND_TOPIC
-from hydro_force_control.ros.nodes.common import (diagnostic_array, drop_event_handlers, ERROR,
-                                                  finite, OK, ParameterGlue, publisher, QosWatch,
-                                                  run, seconds, subscription,
-                                                  use_system_clock, WARN)
+from hydro_force_control.ros.nodes.clock import use_system_clock
+from hydro_force_control.ros.nodes.messages import (diagnostic_array, ERROR, finite, OK, seconds,
+                                                    WARN)
+from hydro_force_control.ros.nodes.params import ParameterGlue
+from hydro_force_control.ros.nodes.process import run
+from hydro_force_control.ros.nodes.qos_watch import drop_event_handlers, QosWatch
+from hydro_force_control.ros.nodes.topics import publisher, subscription
 from hydro_force_control.ros.parameters import dataclass_from_values, relay_specs, RelaySettings
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -78,7 +81,7 @@ class DeadtimeRelayNode(Node):
         self.line = None
         if self.lockstep:
             self.line = DelayLine(delay_samples(cfg.deadtime, cfg.period))
-            # One command out per command in needs no time: no /clock (common.py).
+            # One command out per command in needs no time: no /clock (clock.use_system_clock).
             use_system_clock(self)
         self.gaps = SequenceGaps()
         # The one release timer is armed for the earliest of: the due time of the oldest queued

@@ -27,10 +27,13 @@ import time
 
 from hydro_force_control.ros.interfaces import (DELAYED_COMMAND_TOPIC, service, TRUTH_FIELDS,
                                                 TRUTH_TOPIC)
-from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
-                                                  drop_event_handlers, ERROR, finite, OK,
-                                                  ParameterGlue, publisher, QosWatch, run, seconds,
-                                                  subscription, WARN)
+from hydro_force_control.ros.nodes.errors import ConfigError
+from hydro_force_control.ros.nodes.messages import (diagnostic_array, ERROR, finite, OK, seconds,
+                                                    WARN)
+from hydro_force_control.ros.nodes.params import ParameterGlue
+from hydro_force_control.ros.nodes.process import run
+from hydro_force_control.ros.nodes.qos_watch import drop_event_handlers, QosWatch
+from hydro_force_control.ros.nodes.topics import publisher, subscription
 from hydro_force_control.ros.parameters import (dataclass_from_values, plant_physical_specs,
                                                 plant_selected_specs, plant_selector_specs,
                                                 PlantNodeSettings)

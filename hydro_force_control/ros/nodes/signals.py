@@ -13,7 +13,7 @@ unblocks them (a signal that arrived while an inherited mask blocked them is del
 runs before the heavy imports: from :mod:`hydro_force_control.ros.nodes` itself when the process
 is ``python -m`` one of the node modules, and first thing in the console-script entry points
 (:mod:`~hydro_force_control.ros.nodes.entry`). Until :func:`hold` the handler exits at once with
-0 (nothing is set up yet: no DDS participant, no publisher); :func:`~.common.run` calls
+0 (nothing is set up yet: no DDS participant, no publisher); :func:`~.process.run` calls
 :func:`hold` before ``rclpy.init``, and from then on the handler only records the request, which
 the spin loop polls to tear the node down in order (no exception inside a callback or
 ``destroy_node``); once the node is down, :func:`ignore` keeps a late signal from killing the
