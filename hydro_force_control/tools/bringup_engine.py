@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import TYPE_CHECKING
 
 from hydro_force_control.bag import BagError
 from hydro_force_control.ros.interfaces import RECORD_REQUIRED
@@ -28,6 +29,9 @@ from hydro_force_control.ros.nodegraph import NODES, render_params_yaml, ros_arg
 from hydro_force_control.ros.parameters import dataclass_specs, PLANT_EXCLUDED
 from hydro_force_control.tools.bringup_recording import build_trace, first_steps, Recorder
 import yaml
+
+if TYPE_CHECKING:      # numpy and the simulation load when a run builds its trace
+    from hydro_force_control.sim.simulation import Trace
 
 
 class BringupError(Exception):
@@ -63,7 +67,7 @@ class RunResult:
     not checked).
     """
 
-    trace: object
+    trace: 'Trace'
     metrics: dict | None
     exit_codes: dict
     wall_time: float

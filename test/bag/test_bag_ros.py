@@ -141,6 +141,7 @@ def test_lockstep_recording_is_stamped_in_simulated_time(lockstep_bag):
     for topic in ('/head_pressure', '/rod_pressure', '/joint_states'):
         s = rec.series[topic]
         # The sensors of step k arrive after the step's /clock: stamped t_k, their header.
+        assert len(s.t_ns), f'not observed: no {topic} message in the lockstep bag'
         np.testing.assert_array_equal(s.t_ns, s.stamp_ns)
         assert s.t_ns[0] == 0 and s.t_ns[-1] == (STEPS - 1) * 10_000_000
     state = rec.series[interfaces.STATE_TOPIC]

@@ -44,8 +44,11 @@ def test_real_time_control_plant_kill_and_restart(ros, processes):
     states, commands, delays = [], [], []
     io.create_subscription(Float64MultiArray, 'controller/state',
                            lambda m: states.append(dict(zip(STATE_FIELDS, m.data))), RELIABLE)
-    io.create_subscription(Float64, 'valve_command',
-                           lambda m: commands.append((time.monotonic(), m.data)), RELIABLE)
+    # Each command with the time the controller published it (the DDS source timestamp, the
+    # system clock): on a loaded machine this process can take a command from its queue long
+    # after it was sent, and the fail-closed time is the controller's, not this reader's.
+    io.create_subscription(Float64, 'valve_command', lambda m, info: commands.append(
+        (info['source_timestamp'] * 1e-9, m.data)), RELIABLE)
     io.create_subscription(Float64, 'deadtime_relay/measured_delay',
                            lambda m: delays.append(m.data), RELIABLE)
     relay_diag = []
@@ -76,11 +79,21 @@ def test_real_time_control_plant_kill_and_restart(ros, processes):
     # Kill the plant: u = 0 within sensor_timeout + one period of the last sensor data.
     plant.kill()
     plant.wait(timeout=5.0)
-    killed = time.monotonic()
-    ros.spin_for(0.1 + 0.01 + 0.1)
+    killed = time.time()
+    bound = 0.1 + 0.01 + 0.03
+    # Wait for the first u = 0 and for the commands published 0.1 s beyond the bound, however
+    # late a loaded machine delivers them (a fixed wait can end before they arrive).
+    assert ros.spin_until(lambda: any(t > killed and u == 0.0 for t, u in commands)
+                          and commands[-1][0] > killed + bound + 0.1, 20.0), \
+        (f'not observed: u = 0 and the commands up to {bound + 0.1:.2f} s after the plant was '
+         f'killed (received: {[(round(t - killed, 3), u) for t, u in commands[-5:]]} (s after '
+         f'the kill, u); load {os.getloadavg()[0]:.2f})')
     zero = [t for t, u in commands if t > killed and u == 0.0]
-    assert zero and zero[0] - killed <= 0.1 + 0.01 + 0.03, 'controller did not fail closed'
-    assert all(u == 0.0 for t, u in commands if t > killed + 0.1 + 0.01 + 0.03)
+    assert zero[0] - killed <= bound, \
+        (f'controller did not fail closed in time: u = 0 published {zero[0] - killed:.3f} s '
+         f'after the plant was killed (bound {bound} s: sensor_timeout + a period + 30 ms; '
+         f'load {os.getloadavg()[0]:.2f})')
+    assert all(u == 0.0 for t, u in commands if t > killed + bound)
 
     # A new plant: control resumes (from a reset proxy) and reaches the target again.
     processes.start('plant', *_ros_args('plant'))

@@ -124,8 +124,11 @@ def test_lockstep_controller_runs_on_the_sensor_stamps(ros, processes):
             msg.header.stamp = stamp
             pub.publish(msg)
         ros.spin_until(lambda: len(states) > k, 2.0)
-    ros.spin_for(0.3)
-    assert len(states) == 250, processes.output(ctl)
+    # Every set is queued (reliable); a loaded controller answers late, not never: wait.
+    ros.spin_until(lambda: len(states) >= 250, 20.0)
+    ros.spin_for(0.3)           # and no cycle more than the sets sent
+    assert len(states) == 250, (f'{len(states)} states for 250 sensor sets',
+                                processes.output(ctl))
     np.testing.assert_allclose(states, t0 + np.arange(250) * 0.01, rtol=0, atol=1e-9)
     mine = [t for t, name in diagnostics if name.endswith('controller')]
     # diagnostics_period 1 s of node time: the reports at 101 and 102 s of stamp time.
@@ -254,6 +257,7 @@ def test_single_process_records_every_step_in_simulated_time(tmp_path):
     assert result.exit_codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0,
                                  'bag_record': 0}
     assert result.bag_missing == {} and result.interrupted is None and result.malformed == 0
+    assert not vars(bringup_engine.run)     # the result is the return value, not global state
     rec = recording.Recording(path)
     steps = scenario.steps
     for topic in RECORD_REQUIRED:

@@ -159,7 +159,8 @@ def test_one_release_timer_serves_every_queued_command(ros):
     for t_out, value in released():
         assert t_out - sent[value] == pytest.approx(0.1, abs=0.015)
     # The same timer then serves the silence deadline; after the silence zero it is idle.
-    assert ros.spin_until(lambda: rig.relay._silent and rig.out[-1][1] == 0.0, 2.0)
+    assert ros.spin_until(lambda: rig.relay._silent and rig.out and rig.out[-1][1] == 0.0,
+                          2.0)
     assert len(list(rig.relay.timers)) == timers
     assert rig.relay.release_timer.is_canceled()            # idle when nothing is queued
 
@@ -182,9 +183,10 @@ def test_silent_input_publishes_zero_once_and_resumes(ros, capfd):
         rig.send(0.5)
         ros.spin_for(0.01)
     # The controller falls silent: after its last command is released, one explicit 0.0.
-    assert ros.spin_until(lambda: rig.out[-1][1] == 0.0 and rig.relay._silent, 3.0)
+    assert ros.spin_until(lambda: rig.out and rig.out[-1][1] == 0.0 and rig.relay._silent, 3.0)
     ros.spin_for(0.5)
     values = [v for _, v in rig.out]
+    assert 0.5 in values, f'not observed: the relay released no 0.5 command: {values}'
     last_command = max(i for i, v in enumerate(values) if v == 0.5)
     assert values[last_command + 1:] == [0.0]            # once, not per cycle
     assert ros.spin_until(lambda: any(
@@ -195,7 +197,8 @@ def test_silent_input_publishes_zero_once_and_resumes(ros, capfd):
     for _ in range(10):
         rig.send(0.25)
         ros.spin_for(0.01)
-    assert ros.spin_until(lambda: rig.out[-1][1] == 0.25, 2.0) and not rig.relay._silent
+    assert ros.spin_until(lambda: rig.out and rig.out[-1][1] == 0.25, 2.0)
+    assert not rig.relay._silent
     assert ros.spin_until(lambda: any(_level(d) == OK
                                       for d in rig.diagnostics[mark:]), 3.0)
     log = capfd.readouterr().err          # one line per transition, not one per cycle
@@ -244,7 +247,8 @@ def test_commands_too_late_to_release_in_time_are_dropped_and_counted(ros):
         _level(d) >= WARN and 'dropped late' in d.message
         for d in rig.diagnostics), 3.0)
     # Nothing usable arrived: the silence zero follows and says the commands were dropped.
-    assert ros.spin_until(lambda: rig.relay._silent and rig.out[-1][1] == 0.0, 2.0)
+    assert ros.spin_until(lambda: rig.relay._silent and rig.out and rig.out[-1][1] == 0.0,
+                          2.0)
 
 
 def test_commands_overwritten_before_the_relay_took_them_are_counted(ros):

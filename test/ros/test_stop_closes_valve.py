@@ -53,7 +53,9 @@ def test_controller_publishes_u_zero_when_it_stops(ros, processes, sig):
         (commands[-5:], processes.output(proc))
     proc.send_signal(sig)
     assert ros.spin_until(lambda: proc.poll() is not None, 15.0), processes.output(proc)
-    ros.spin_for(0.3)           # deliveries still in flight
+    # The stop waits until its u = 0 is acknowledged: it is in this reader; take what is in
+    # flight, however long a loaded machine takes (nothing else can come: the node exited).
+    ros.spin_until(lambda: commands[-1] == 0.0, 5.0)
     assert proc.returncode == 0, processes.output(proc)
     assert commands[-1] == 0.0, commands[-5:]
     assert any(u != 0.0 for u in commands[-5:-1]), commands[-5:]   # it was open until the stop
@@ -72,10 +74,11 @@ def test_relay_drops_its_queue_and_publishes_u_zero_when_it_stops(ros, processes
     assert ros.spin_until(lambda: delayed.count(0.5) > 20, 20.0), processes.output(proc)
     proc.send_signal(signal.SIGINT)
     assert ros.spin_until(lambda: proc.poll() is not None, 15.0), processes.output(proc)
-    ros.spin_for(0.3)
+    ros.spin_until(lambda: delayed[-1] == 0.0, 5.0)     # what is in flight (see above)
     assert proc.returncode == 0, processes.output(proc)
     assert delayed[-1] == 0.0, delayed[-5:]
     out = processes.output(proc)
     assert 'stopping: published u = 0 on /valve_command_delayed' in out, out
+    assert '(valve closed; ' in out, f'no count of the dropped queue in the output: {out}'
     queued = int(out.split('(valve closed; ')[1].split()[0])
     assert 20 <= queued <= 40, out          # ~T_d / 10 ms of commands were still queued

@@ -72,10 +72,13 @@ def test_watchdog_closes_the_valve_and_reopens_when_commands_resume(ros, capfd):
     # Silence. The applied command becomes exactly 0 and stays 0.
     silent_at = time.time()
     assert ros.spin_until(lambda: listen.truth[-1][1] == 0.0, 3.0), listen.truth[-5:]
-    closed = next(t for t, u, _ in listen.truth if t > silent_at and u == 0.0)
-    ros.spin_for(1.0)
+    closed = next((t for t, u, _ in listen.truth if t > silent_at and u == 0.0), None)
+    assert closed is not None, ('the valve closed, but no ~/truth published after the last '
+                                f'command says so: {listen.truth[-5:]}')
+    # 1 s of the plant's ticks after the closing (> 50 of them), however late they come.
+    assert _spin_for_rows(ros, listen, closed, 1.0, 51), _missing(listen, closed, 1.0, 51)
     after = [u for t, u, _ in listen.truth if t >= closed]
-    assert len(after) > 50 and all(u == 0.0 for u in after)
+    assert all(u == 0.0 for u in after), after
     figure = (f'watchdog: valve closed {closed - silent_at:.3f} s after the last command '
               '(command_timeout 0.1 s, 100 Hz ticks)')
     assert plant.watchdog_trips == 1                   # one transition, not one per cycle
@@ -113,21 +116,57 @@ def test_watchdog_counts_non_finite_commands_as_silence(ros):
     assert listen.truth[-1][1] == 0.0
 
 
+def _rows_after(listen, t0):
+    return [row for row in listen.truth if row[0] >= t0]
+
+
+def _spin_for_rows(ros, listen, t0, span, count, timeout=20.0):
+    # A loaded machine delays the plant's ticks: wait for the samples, not for a fixed time
+    # (``count`` samples published over at least ``span`` s after ``t0``).
+    def covered():
+        rows = _rows_after(listen, t0)
+        return len(rows) >= count and rows[-1][0] >= t0 + span
+    return ros.spin_until(covered, timeout)
+
+
+def _missing(listen, t0, span, count):
+    rows = _rows_after(listen, t0)
+    last = f'{rows[-1][0] - t0:.3f} s' if rows else 'none'
+    return (f'not observed: {count} ~/truth samples over {span} s after t = {t0:.3f} s '
+            f'(received {len(rows)}, the last {last} after it, within the deadline; '
+            f'load {os.getloadavg()[0]:.2f})')
+
+
 # The plant's own lag from command to flow (transport delay 0.02 s, 20 Hz spool settling).
 VALVE_LAG = 0.05
 
 
 def force_changes(rows, spent, closed):
-    """Return the largest contact force changes within 1 s after ``spent`` / the closing."""
-    def at(t):
+    """
+    Return the largest contact force changes within 1 s after ``spent`` / the closing.
+
+    A printed figure, not an assertion: each is None when ``rows`` hold no sample in its
+    window (a loaded machine can starve the plant's ticks), and ``unobserved`` names the
+    windows that had none.
+    """
+    def at(t):      # the force of the sample nearest to t
         return min((abs(row[0] - t), row[2]) for row in rows)[1]
-    f_spent, f_shut = at(spent), at(closed + VALVE_LAG)
-    return {'force_when_spent_n': f_spent,
-            'force_change_after_spent_n': max(
-                abs(f - f_spent) for t, _, f in rows if spent <= t <= spent + 1.0),
-            'force_change_after_closed_n': max(
-                abs(f - f_shut) for t, _, f in rows
-                if closed + VALVE_LAG <= t <= closed + VALVE_LAG + 1.0)}
+    out, unobserved = {}, []
+    for key, start in (('spent', spent), ('closed', closed + VALVE_LAG)):
+        window = [f for t, _, f in rows if start <= t <= start + 1.0]
+        if not window:
+            unobserved.append(f'no ~/truth in [{start:.3f}, {start + 1.0:.3f}] s')
+            out[f'force_when_{key}_n'] = out[f'force_change_after_{key}_n'] = None
+            continue
+        ref = at(start)
+        out[f'force_when_{key}_n'] = ref
+        out[f'force_change_after_{key}_n'] = max(abs(f - ref) for f in window)
+    out['unobserved'] = unobserved
+    return out
+
+
+def _newtons(value):
+    return 'not observed' if value is None else f'{value:.1f} N'
 
 
 def _args(name, **parameters):
@@ -172,23 +211,33 @@ def test_sigkill_of_a_peer_leaves_the_plant_closed(ros, processes, victim, after
     procs[victim].wait(timeout=5.0)
     # Generous behavioural wait: the commands in flight (deadtime) plus the timeouts.
     assert ros.spin_until(lambda: listen.truth and listen.truth[-1][0] > killed + deadtime
-                          and listen.truth[-1][1] == 0.0, 10.0), listen.truth[-5:]
-    ros.spin_for(1.5)
+                          and listen.truth[-1][1] == 0.0, 20.0), \
+        f'the plant did not report u = 0 after the kill: {listen.truth[-5:]}'
+    zero_seen = listen.truth[-1][0]
+    # Samples over the next 1.5 s of the plant's time, however late a loaded machine delivers
+    # them (a fixed wait can end before the plant has published a single one).
+    assert ros.spin_until(lambda: listen.truth[-1][0] >= zero_seen + 1.5, 20.0), \
+        (f'not observed: ~/truth for 1.5 s after the valve closed at t = {zero_seen:.3f} s '
+         f'(last received t = {listen.truth[-1][0]:.3f} s; load {os.getloadavg()[0]:.2f})')
     truth = [row for row in listen.truth if row[0] > killed]
     last_open = max([t for t, u, _ in truth if u != 0.0], default=killed)
-    assert truth[-1][0] - last_open > 1.0      # u = 0 exactly, and it stayed 0 for > 1 s
+    assert truth[-1][0] - last_open > 1.0, truth[-5:]   # u = 0 exactly, and it stayed 0 > 1 s
     closed = next(t for t, u, _ in truth if t > last_open)
     # Diagnostics: the plant's watchdog names its silent topic; after a controller kill the
     # relay names its own (it published the explicit 0.0 first).
     assert ros.spin_until(lambda: any('/valve_command_delayed' in m and 'u = 0' in m
-                                      for m in listen.errors('plant', killed)), 5.0)
+                                      for m in listen.errors('plant', killed)), 10.0), \
+        f'no ERROR of the plant naming /valve_command_delayed: {listen.diagnostics[-5:]}'
     if victim == 'controller':
         assert ros.spin_until(lambda: any('/valve_command ' in m and 'published 0.0' in m
                                           for m in listen.errors('deadtime_relay', killed)),
-                              5.0)
+                              10.0), \
+            f'no ERROR of the relay naming /valve_command: {listen.diagnostics[-5:]}'
     f = force_changes(truth, killed + (deadtime if victim == 'controller' else 0.0), closed)
     print(f'\nkill -9 {victim} {after_step * 1e3:.0f} ms after the step: applied u = 0 '
-          f'{closed - killed:.3f} s after the kill; contact force {f["force_when_spent_n"]:.0f} N'
-          f' when the commands in flight were spent, then changed by up to '
-          f'{f["force_change_after_spent_n"]:.1f} N ({f["force_change_after_closed_n"]:.1f} N '
-          f'after the valve closed + {VALVE_LAG} s) (load {os.getloadavg()[0]:.2f})')
+          f'{closed - killed:.3f} s after the kill; contact force '
+          f'{_newtons(f["force_when_spent_n"])} when the commands in flight were spent, then '
+          f'changed by up to {_newtons(f["force_change_after_spent_n"])} '
+          f'({_newtons(f["force_change_after_closed_n"])} after the valve closed + '
+          f'{VALVE_LAG} s) (load {os.getloadavg()[0]:.2f})'
+          + (f'; not observed: {", ".join(f["unobserved"])}' if f['unobserved'] else ''))

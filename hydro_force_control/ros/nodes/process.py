@@ -6,6 +6,11 @@ executor (:mod:`.executors`), raises the process's real-time priority when asked
 (:func:`set_realtime_priority`), takes the start-up objects out of the garbage collector's
 sight (:func:`freeze_startup_objects`), spins until a stop signal (:mod:`.signals`), and
 closes the valve on the way out (:func:`close_valve_on_stop`).
+
+rclpy workaround: a publish after an external shutdown of the context (a callback in flight
+when a launch or a signal shuts rclpy down) raises ``RCLError``, not
+``ExternalShutdownException``; :func:`run` treats it as the shutdown it is.
+``test/ros/test_rclpy_workarounds.py`` reproduces it and fails once rclpy raises the latter.
 """
 
 import gc

@@ -3,9 +3,11 @@ QoS incompatibility warnings without rclpy's per-endpoint event handlers.
 
 rclpy workaround (:func:`drop_event_handlers`): rclpy attaches QoS event handlers to every
 publisher and subscription, and its executors wait on all of them at every wake-up;
-:class:`QosWatch` gives their one warning from a periodic look at the graph instead.
-``test/ros/test_rclpy_workarounds.py`` shows the handlers rclpy attaches and fails once it
-no longer does.
+:class:`QosWatch` gives their one warning from a periodic look at the graph instead. An
+endpoint a node creates could opt out (``event_callbacks`` with
+``use_default_callbacks=False``), but the ones rclpy creates for the node itself
+(``/parameter_events``, ``/clock``) cannot. ``test/ros/test_rclpy_workarounds.py`` shows the
+handlers on rclpy's own endpoints and fails once it no longer attaches them.
 """
 
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
