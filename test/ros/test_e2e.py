@@ -222,7 +222,10 @@ def test_bringup_prints_strict_json_with_the_same_metrics_in_real_time_and_locks
     assert rt['max_force'] == pytest.approx(ls['max_force'], abs=MAX_FORCE_TOLERANCE)
 
 
-@pytest.mark.xfail(strict=True, reason=(
+# Not strict: the real-time values spread from run to run (the ranges below), and one run can
+# land within the tolerances by chance (seen once in a quiet run); that is luck, not a fix of
+# the DDS hops, so an XPASS must not fail the suite. What must agree is tested above.
+@pytest.mark.xfail(strict=False, reason=(
     'real time adds up to a cycle per DDS hop to the deadtime: overshoot 5.0-35.3 % vs 3.8 % '
     'in lockstep, settling 0.33-0.79 s vs 0.41 s, steady RMS 2.2-77 N vs 2.1 N (11 runs)'))
 def test_bringup_plateau_values_agree_in_real_time_and_lockstep(bringup_runs):

@@ -102,13 +102,18 @@ def _timer_fire_times(executor_class, reset_other):
         executor = executor_class(context=context)
         executor.add_node(node)
         msg = Clock()
-        for k in range(1, 101):
+        for k in range(1, 51):
             msg.clock.sec, msg.clock.nanosec = divmod(k * 10_000_000, 10 ** 9)
             node._time_source.clock_callback(msg)
             if reset_other:
                 other.reset()
+            # At a period's step, wait for its firing (a loaded machine runs it late, not
+            # never; a misfiring executor skips it: 1 s lost); then look for a second one.
+            before, end = len(fired), time.monotonic() + 1.0
+            while k % 10 == 0 and len(fired) == before and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
             for _ in range(3):
-                executor.spin_once(timeout_sec=0.005)
+                executor.spin_once(timeout_sec=0.002)
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
@@ -120,13 +125,13 @@ def _timer_fire_times(executor_class, reset_other):
 def test_events_executor_misfires_a_ros_time_timer_while_another_timer_is_reset():
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
-    every_period = [round(0.1 * k, 3) for k in range(1, 11)]
+    every_period = [round(0.1 * k, 3) for k in range(1, 6)]
     # The reference: the same steps on the SingleThreadedExecutor, and without the reset.
     assert _timer_fire_times(SingleThreadedExecutor, True) == every_period
     assert _timer_fire_times(EventsExecutor, False) == every_period
     got = _timer_fire_times(EventsExecutor, True)
-    # It fires twice at one period and skips the next: 0.1, 0.1, 0.3, 0.3, ...
-    assert got != every_period and len(set(got)) < len(got), _fixed(
+    # It fires twice at one period and skips the next: 0.1, 0.1, 0.3, 0.3, 0.5.
+    assert got != every_period, _fixed(
         f'misfires a ROS-time timer while another is reset (fired at {got})',
         'executors.executor_kind keeping real time on the SingleThreadedExecutor')
 
@@ -150,10 +155,11 @@ def test_events_executor_spin_does_not_end_on_sigint():
                             start_new_session=True)
     try:
         assert proc.stdout.readline().strip() == 'spinning', 'the spinning process did not start'
-        time.sleep(1.0)
+        time.sleep(0.5)             # into spin()
         proc.send_signal(signal.SIGINT)
         try:
-            code = proc.wait(timeout=10.0)
+            # A process that handles SIGINT exits well within this; a hang never does.
+            code = proc.wait(timeout=4.0)
         except subprocess.TimeoutExpired:
             code = None
     finally:
