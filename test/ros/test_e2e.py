@@ -138,7 +138,8 @@ def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, a
     result = bringup_engine.run({}, scenario, lockstep=True)
     trace, metrics, codes = result.trace, result.metrics, result.exit_codes
     offline = simulate(scenario)
-    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
+    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}, \
+        f'{codes} (-9: killed, it had not exited 10 s after its SIGINT)'
     assert len(trace) == len(offline) == scenario.steps
     np.testing.assert_array_equal(trace.t, offline.t)
     np.testing.assert_array_equal(trace.f_d, offline.f_d)
