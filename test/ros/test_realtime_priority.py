@@ -44,6 +44,17 @@ def test_every_node_declares_realtime_priority_read_only_off_by_default():
         assert (row.type, row.default, row.min, row.max, row.read_only) == (int, 0, 0, 99, True)
 
 
+def _policies(pid):
+    # {thread id: (scheduling policy, priority)} of every thread of process ``pid``.
+    out = {}
+    for tid in sorted(int(t) for t in os.listdir(f'/proc/{pid}/task')):
+        try:
+            out[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+        except ProcessLookupError:      # a thread that ended meanwhile
+            pass
+    return out
+
+
 @pytest.mark.skipif(not _fifo_allowed(), reason='this machine does not allow SCHED_FIFO')
 @pytest.mark.parametrize('node', ['controller', 'deadtime_relay', 'plant'])
 def test_realtime_priority_puts_every_thread_of_the_node_under_sched_fifo(processes, node):
@@ -54,10 +65,14 @@ def test_realtime_priority_puts_every_thread_of_the_node_under_sched_fifo(proces
         assert proc.poll() is None, processes.output(proc)
         time.sleep(0.1)
     assert 'started' in processes.output(proc), processes.output(proc)
-    threads = sorted(int(t) for t in os.listdir(f'/proc/{proc.pid}/task'))
-    policies = {t: (os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
-                for t in threads}
-    assert len(threads) > 1                 # the DDS threads are there too
+    # The node logs 'started' as it is built, and raises the priority just after (process.run):
+    # a loaded machine can show the threads in between, so wait for the policy.
+    end = time.monotonic() + 30.0
+    while time.monotonic() < end and set(_policies(proc.pid).values()) != {(os.SCHED_FIFO, 20)}:
+        assert proc.poll() is None, processes.output(proc)
+        time.sleep(0.1)
+    policies = _policies(proc.pid)
+    assert len(policies) > 1                # the DDS threads are there too
     assert set(policies.values()) == {(os.SCHED_FIFO, 20)}, policies
     assert processes.stop(proc) == 0, processes.output(proc)
 
