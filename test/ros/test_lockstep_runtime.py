@@ -93,7 +93,9 @@ def test_lockstep_controller_and_relay_do_not_subscribe_to_clock(ros, processes)
                           and io.get_publishers_info_by_topic('/valve_command_delayed')
                           and 'controller_sim_time' in _subscribers(io, '/clock'), 20.0), \
         [processes.output(p) for p in (ctl, relay, sim)]
-    ros.spin_for(0.5)
+    # Each node is built with rclpy's /clock subscription and the lockstep ones drop it: the
+    # graph can show it a while after (discovery is slower under load), never for good.
+    ros.spin_until(lambda: _subscribers(io, '/clock') == ['controller_sim_time'], 10.0)
     assert _subscribers(io, '/clock') == ['controller_sim_time']
     assert all(p.poll() is None for p in (ctl, relay, sim))
 
