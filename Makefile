@@ -26,9 +26,11 @@ $(STAMP): requirements.txt constraints.txt setup.py package.xml
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
-# The whole suite; exits non-zero when a test fails, and always removes Fast DDS shared memory.
+# The whole suite on two pytest-xdist workers (one DDS domain each, test/conftest.py; a test
+# file stays on one worker, so its module fixtures run once); exits non-zero when a test fails,
+# and always removes Fast DDS shared memory. `make test PYTEST_ARGS="-n 0"` runs it serially.
 test: venv
-	@$(ROS_ENV) $(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
+	@$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadfile $(PYTEST_ARGS); rc=$$?; \
 	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
 FAST := not ros and not slow and not docs and not linter and not flake8 and not pep257
@@ -71,7 +73,7 @@ docs: venv
 # The committed docs/results/*.json against a fresh run of every study (each runs once).
 docs-check: venv
 	@$(PY) -m hydro_force_control.tools.docs --check && \
-	MPLBACKEND=Agg $(PY) -m pytest -q -m docs test/docs $(PYTEST_ARGS)
+	MPLBACKEND=Agg $(PY) -m pytest -q -m docs $(PYTEST_ARGS)
 
 readme-params: venv
 	@$(PY) -m hydro_force_control.tools.docs --tables

@@ -14,6 +14,20 @@ import time
 
 import pytest
 
+
+def _worker_domain():
+    # `make test` runs the suite on two pytest-xdist workers: each gets a DDS domain of its
+    # own (node processes inherit it), so the nodes of one worker's test never see the other
+    # worker's (a second writer on a topic, or samples of another run). Set before any rclpy
+    # context exists: this module is imported first in each worker.
+    worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+    if worker.startswith('gw'):
+        base = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
+        os.environ['ROS_DOMAIN_ID'] = str((base + 50 * (int(worker[2:]) + 1)) % 101)
+
+
+_worker_domain()
+
 NODE_MODULES = {
     'controller': 'hydro_force_control.ros.nodes.controller_node',
     'plant': 'hydro_force_control.ros.nodes.plant_node',

@@ -55,17 +55,17 @@ class Marker:
 
     @property
     def is_block(self):
-        """A block (no dot in the key) rather than a study value."""
+        """Return whether this is a block (no dot in the key), not a study value."""
         return '.' not in self.key
 
     @property
     def study(self):
-        """The study of a value key (the part before the dot)."""
+        """Return the study of a value key (the part before the dot)."""
         return self.key.split('.', 1)[0] if not self.is_block else None
 
     @property
     def name(self):
-        """The value's name within its study (after the dot)."""
+        """Return the value's name within its study (after the dot)."""
         return self.key.split('.', 1)[1] if not self.is_block else self.key
 
 

@@ -4,8 +4,9 @@
 ``python -m hydro_force_control.tools.experiments all --out DIR`` (console script
 ``experiments``) writes one plot per experiment, the metrics tables, ``report.md``, the study's
 named results ``results.json`` (``study.experiments.summary``) and (when every experiment
-ran) ``scorecard.md``, the paper's claims with what was measured. ``experiments NAME ...`` runs the study command of
-:data:`SUBCOMMANDS` (each its own module in ``tools/``, with its own ``--help``).
+ran) ``scorecard.md``, the paper's claims with what was measured. ``experiments NAME ...``
+runs the study command of :data:`SUBCOMMANDS` (each its own module in ``tools/``, with its
+own ``--help``).
 """
 
 import argparse

@@ -5,8 +5,9 @@ The fits themselves are tested in ``test/core/test_identification.py``. Here: th
 goals compare with (computed independently of the fits: the plant's documented spool and valve
 laws, its steady speeds, its environment stiffness), the goals at the corners of the ranges,
 the study's ``summary``, the verdicts docs/identify.md states about the committed
-``docs/results/identify.json``, and (slow) the goals over the 20 plants of that study, run once
-per session by ``results.run_study('identify')``.
+``docs/results/identify.json``, and (``make docs-check``, marker ``docs``) the goals over the
+20 plants of that study, run once per session by ``results.run_study('identify')`` and shared
+with the check of the committed results (a minute of simulation: not in ``make test``).
 """
 
 import json
@@ -179,15 +180,14 @@ def test_the_committed_results_support_the_verdicts_of_the_docs(committed):
     assert v['sheet_contact_loss_plants'] >= 1 and v['sheet_overshoot_plants'] >= 1
 
 
-# ---------------------------------------------------------------- the 20 plants (slow)
+# ---------------------------------------------------------------- the 20 plants (make docs-check)
 @pytest.fixture(scope='module')
 def random_plants():
-    # The study the docs quote, once per session: results.fresh_data (make docs-check) calls
-    # run_study(name, 2), and functools.cache keys run_study('identify') apart from that.
-    return results.run_study('identify', 2)['results']
+    # The study the docs quote, once per session (make docs-check compares it with the JSON).
+    return results.run_study('identify')['results']
 
 
-@pytest.mark.slow
+@pytest.mark.docs
 @pytest.mark.parametrize('goal', ['deadtime_error', 'stiffness_error', 'flow_error_max'])
 def test_identification_goals_over_20_random_plants(random_plants, goal):
     values = [abs(r[goal]) for r in random_plants]
@@ -195,13 +195,13 @@ def test_identification_goals_over_20_random_plants(random_plants, goal):
     assert max(values) <= sid.GOALS[goal], (goal, values)
 
 
-@pytest.mark.slow
+@pytest.mark.docs
 def test_the_identified_controller_never_loses_contact_on_20_random_plants(random_plants):
     losses = [r['contact_losses'] for r in random_plants]
     assert sum(losses) == 0, losses
 
 
-@pytest.mark.slow
+@pytest.mark.docs
 @pytest.mark.xfail(strict=True, reason=(
     'measured (seed 0, docs/identify.md): the steady-error ratio is at most 1.2 on 19 of 20 '
     'plants; on the worst (g 0.21, K_r 1.9e6 N/m, T_d 0.68 s, F_c 97 N, 1.9 % air) neither '
@@ -213,7 +213,7 @@ def test_the_steady_error_is_at_most_1p2_times_that_of_the_true_values_on_20_pla
     assert max(ratios) <= sid.GOALS['steady_ratio'], ratios
 
 
-@pytest.mark.slow
+@pytest.mark.docs
 def test_the_identification_run_is_safe_and_short_on_20_random_plants(random_plants):
     assert not any(r['run_relief'] or r['run_end_stop'] for r in random_plants)
     assert max(r['run_duration'] for r in random_plants) < 60.0
