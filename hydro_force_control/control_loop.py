@@ -3,8 +3,9 @@ One cycle of the force controller, for the controller node, ``simulate()`` and b
 
 :class:`ControlLoop` owns everything between the sensor messages and the valve command: the
 conversion of absolute pressures to the force ``f = A_h p_h - A_r p_r``, the plausibility check
-of every sample (:class:`LoopSettings`), the encoder velocity estimate, the target clamp, the
-fail-closed supervisor (stale or absent data, disarmed, before ``start_time`` -> ``u = 0``), the
+of every sample (:class:`LoopSettings`), the encoder velocity estimate, the target range (a
+target outside it is refused, the last valid one kept), the fail-closed supervisor (stale or
+absent data, disarmed, before ``start_time``, no target yet -> ``u = 0``), the
 lockstep stamp matching, the algorithm's ``step`` (paper eq. 13/36 or a baseline, by name from
 :mod:`hydro_force_control.algorithms`) and the state record of the cycle (:data:`STATE_FIELDS`).
 
@@ -24,7 +25,7 @@ from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.sensing import (absolute_to_gauge, ATMOSPHERIC_PRESSURE,
                                          force_from_pressures, VelocityEstimator)
 from hydro_force_control.spec import check_field_ranges, INF, param
-from hydro_force_control.supervisor import clamp, SENSOR_STREAMS, Supervisor
+from hydro_force_control.supervisor import SENSOR_STREAMS, Supervisor
 
 #: Layout of one cycle's record: the controller node's ``~/state`` topic
 #: (std_msgs/Float64MultiArray, this order), bag replay's columns and the offline trace.
@@ -41,6 +42,10 @@ STATE_FIELDS = ('t', 'f_d', 'f', 'u', 'v', 'v_x_raw', 'v_x', 'V_RE', 'V_D', 'bra
 JOINT_NAME = 'cylinder'
 
 PRESSURE_STREAMS = SENSOR_STREAMS[:2]
+
+#: Why the valve stays closed before the first valid target: a (re)started controller must not
+#: drive towards an implicit 0 N, which would unload a contact the last controller held.
+WAITING_FOR_TARGET = 'waiting for target_force (no valid target received since start)'
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,15 @@ class LoopSettings:
         'Pa')
     max_position_change: float = param(
         0.02, 'Largest plausible change of the rod position from one sample to the next', 'm')
+    # The contact force f = A_h P_h - A_r P_r is unilateral: the environment only pushes back,
+    # so a negative target (a pull) has no meaning for it and the lower bound is >= 0 N.
+    target_force_min: float = param(
+        0.0, 'Lowest accepted target force (>= 0: the environment only pushes back); a target '
+        'outside [target_force_min, target_force_max] is refused with an ERROR and the last '
+        'valid one kept', 'N', 0.0, 1.0e6, lo_open=False)
+    target_force_max: float = param(
+        1500.0, "Highest accepted target force; at most the model's force limit F_hM "
+        '(force_limits(), the head relief)', 'N', 0.0, 1.0e6)
 
     def __post_init__(self):
         check_field_ranges(self)
@@ -96,13 +110,31 @@ class LoopSettings:
         if not self.position_min < self.position_max:
             raise ValueError(f'position_min ({self.position_min:g} m) must be < position_max '
                              f'({self.position_max:g} m)')
+        if not self.target_force_min < self.target_force_max:
+            raise ValueError(f'target_force_min ({self.target_force_min:g} N) must be < '
+                             f'target_force_max ({self.target_force_max:g} N)')
+
+    @property
+    def target_range(self):
+        """Return ``(target_force_min, target_force_max)`` in N."""
+        return (self.target_force_min, self.target_force_max)
 
     def check_against(self, actuator):
-        """Raise ``ValueError`` unless ``pressure_max`` lies above ``actuator``'s reliefs."""
+        """
+        Raise ``ValueError`` unless the settings fit ``actuator``.
+
+        ``pressure_max`` must lie above its reliefs, and the target range inside the model's
+        force limits (a target the reliefs cannot produce is never reached).
+        """
         relief = max(actuator.P_hM, actuator.P_rM, actuator.P_M) + ATMOSPHERIC_PRESSURE
         if not self.pressure_max > relief:
             raise ValueError(f'pressure_max ({self.pressure_max:g} Pa absolute) must be above '
                              f'the highest relief pressure ({relief:g} Pa absolute)')
+        lo, hi = QuasiStaticModel(actuator).force_limits()
+        if not (lo <= self.target_force_min and self.target_force_max <= hi):
+            raise ValueError(f'target range [{self.target_force_min:g}, '
+                             f'{self.target_force_max:g}] N must lie inside the force limits '
+                             f'[{lo:g}, {hi:g}] N of the actuator (force_limits())')
 
 
 class Cycle(NamedTuple):
@@ -146,9 +178,12 @@ class ControlLoop:
     ``controller``: :class:`ControllerParams`; ``actuator``: the controller's model of the
     circuit (:class:`ActuatorParams`); ``settings``: :class:`LoopSettings`; ``options``: the
     algorithm's own tuning values (a mapping); ``start_time`` (s): the valve stays closed
-    before it; ``profile``: a callable ``f_d(t)`` (N) that replaces the target input.
-    Input methods return ``''`` when the sample was used, else a one-line reason (the caller
-    may log it); counters in :attr:`counts`.
+    before it; ``profile``: a callable ``f_d(t)`` (N) that replaces the target input (its
+    values pass the same target range check). Input methods return ``''`` when the sample was
+    used, else a one-line reason (the caller may log it); counters in :attr:`counts`.
+    ``f_d`` is None until a valid target arrives: until then the valve stays closed
+    (:data:`WAITING_FOR_TARGET`); ``target_refusal`` says why the last target was refused
+    ('' once a valid one is taken).
     """
 
     def __init__(self, controller=None, actuator=None, settings=None, options=None,
@@ -173,8 +208,9 @@ class ControlLoop:
         self.pressures = {s: math.nan for s in PRESSURE_STREAMS}
         self.position = math.nan
         self.v = 0.0
-        self.f_d = 0.0
-        self.counts = {'cycles': 0, 'dropped_messages': 0, 'clamped_targets': 0,
+        self.f_d = None
+        self.target_refusal = ''
+        self.counts = {'cycles': 0, 'dropped_messages': 0, 'refused_targets': 0,
                        'implausible_samples': 0, 'wrong_joint_messages': 0, 'faults': 0,
                        'saturated': 0, 'limited': 0}
         self.rejected = {}      # stream -> why its last sample was refused (until accepted)
@@ -190,13 +226,22 @@ class ControlLoop:
         """Return the control period T (s)."""
         return self.controller_params.period
 
-    def reconfigure(self, controller=None, actuator=None, sensor_timeout=None):
+    def reconfigure(self, controller=None, actuator=None, sensor_timeout=None,
+                    target_range=None):
         """
         Apply new parameters between cycles, without a jump in the command.
 
         The algorithm keeps its proxy when it supports ``set_params`` (the paper's controller);
-        otherwise it is rebuilt and reset at the next active cycle.
+        otherwise it is rebuilt and reset at the next active cycle. A held target outside a new
+        ``target_range`` (N, N) is dropped: the valve closes until a target inside arrives.
         """
+        if target_range is not None and tuple(target_range) != self.settings.target_range:
+            lo, hi = target_range
+            self.settings = replace(self.settings, target_force_min=lo, target_force_max=hi)
+            if self.f_d is not None and not lo <= self.f_d <= hi:
+                self.target_refusal = (f'held target {self.f_d:.6g} N outside the new target '
+                                       f'range [{lo:.6g}, {hi:.6g}] N; dropped')
+                self.f_d = None
         if actuator is not None and actuator != self.actuator:
             self.settings.check_against(actuator)
             self.actuator = actuator
@@ -291,17 +336,31 @@ class ControlLoop:
         return ''
 
     def target(self, f_d):
-        """Take a target force (N); non-finite values are dropped, others clamped."""
+        """
+        Take a target force (N); one outside the target range is refused, not clamped.
+
+        A refused target (non-finite, negative, or outside ``[target_force_min,
+        target_force_max]``) changes nothing: the last valid target stays in force (none: the
+        valve stays closed). Returns the refusal ('' when taken), also kept in
+        :attr:`target_refusal` until a valid target arrives.
+        """
+        lo, hi = self.settings.target_range
         if not _is_number(f_d):
             self.counts['dropped_messages'] += 1
-            return f'dropped non-finite target_force {f_d!r}'
-        clamped, outside = clamp(f_d, self.limits)
-        self.f_d = clamped
-        if outside:
-            self.counts['clamped_targets'] += 1
-            return (f'target_force {f_d!r} N outside force_limits() {self.limits}; '
-                    f'clamped to {clamped!r} N')
-        return ''
+            why = f'non-finite target_force {f_d!r}'
+        elif not lo <= f_d <= hi:
+            self.counts['refused_targets'] += 1
+            why = f'target_force {f_d:.6g} N outside the target range [{lo:.6g}, {hi:.6g}] N'
+            if f_d < 0.0:
+                why += ' (negative: the contact force only pushes, f >= 0)'
+        else:
+            self.f_d = f_d
+            self.target_refusal = ''
+            return ''
+        held = ('no valid target yet, valve closed' if self.f_d is None
+                else f'holding the last valid target {self.f_d:.6g} N')
+        self.target_refusal = f'refused {why}; {held}'
+        return self.target_refusal
 
     def _implausible(self, stream, value, now, lo, hi, max_change, unit):
         # A sample outside the bounds, or too far from the last fresh accepted one, is refused
@@ -353,12 +412,14 @@ class ControlLoop:
     # ------------------------------------------------------------------ the cycle
     def cycle(self, now):
         """Run one control cycle at ``now`` (s) on the latest inputs; return a :class:`Cycle`."""
-        decision = self.supervisor.decide(now)
+        if self.profile is not None:
+            self.target(self.profile(now))
+        f_d = self.f_d
+        decision = self.supervisor.decide(now, WAITING_FOR_TARGET if f_d is None else '')
+        if f_d is None:
+            f_d = math.nan      # the record says "no target", not an implicit 0 N
         f = force_from_pressures(self.pressures['head_pressure'],
                                  self.pressures['rod_pressure'], self.actuator)
-        f_d = self.f_d
-        if self.profile is not None:
-            f_d = clamp(self.profile(now), self.limits)[0]
         reason = decision.reason
         if decision.stale:
             notes = [f'{s} (last sample rejected: {self.rejected[s]})'

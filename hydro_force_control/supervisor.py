@@ -96,8 +96,13 @@ class Supervisor:
         # Called every cycle: no intermediate dict.
         return tuple(s for s in self.streams if self.is_stale(s, now))
 
-    def decide(self, now):
-        """Return the :class:`Decision` for a cycle at ``now`` (s)."""
+    def decide(self, now, hold=''):
+        """
+        Return the :class:`Decision` for a cycle at ``now`` (s).
+
+        ``hold``: a reason of the caller's to keep the valve closed this cycle ('' for none),
+        e.g. no target received yet; clearing it resets the proxy like any other reason.
+        """
         if now < self._last_now:
             self.forget()
         self._last_now = now
@@ -110,6 +115,8 @@ class Supervisor:
             reason = 'stale or absent sensor data: ' + ', '.join(stale)
         elif now < self.start_time:
             reason = f'waiting for start_time {self.start_time:g} s'
+        elif hold:
+            reason = hold
         else:
             reason = ''
         active = not reason

@@ -24,8 +24,11 @@ QOS = {
     'sensor_lockstep': {'reliability': 'reliable', 'depth': 10},
     # Commands: reliable; depth 10 so a relay never loses a sample when two arrive in one wake.
     'command': {'reliability': 'reliable', 'depth': 10},
-    # Volatile: matches both volatile and transient-local publishers (ros2 topic pub).
-    'target': {'reliability': 'reliable', 'depth': 1},
+    # Transient local on both ends: the publisher keeps its last target for a controller that
+    # joins late or restarts (it would otherwise wait, valve closed). A subscriber that asks
+    # for transient local matches only transient-local publishers: a publisher must offer it
+    # (ros2 topic pub --qos-durability transient_local).
+    'target': {'reliability': 'reliable', 'depth': 1, 'durability': 'transient_local'},
     'state': {'reliability': 'reliable', 'depth': 10},
     'clock': {'reliability': 'reliable', 'depth': 10},
     'diagnostics': {'reliability': 'reliable', 'depth': 10},
@@ -73,7 +76,10 @@ class Service(NamedTuple):
 
 TOPICS = (
     Topic('target_force', '/target_force', 'std_msgs/msg/Float64', 'target', 'user',
-          ('controller',), "f_d, N (clamped to the model's force limits, with a warning)"),
+          ('controller',), 'f_d, N, in [`target_force_min`, `target_force_max`]; one outside is '
+          'refused (ERROR, the last valid target kept); until the first, the valve stays '
+          'closed ("waiting for target_force"). Publish it transient local: a controller that '
+          'starts later gets the last value'),
     Topic('head_pressure', '/head_pressure', 'sensor_msgs/msg/FluidPressure',
           'sensor_publisher', 'plant', ('controller',),
           '**absolute** Pa (gauge = value - 101325 Pa), head chamber', sub_qos='sensor',

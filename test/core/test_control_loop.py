@@ -3,7 +3,8 @@
 import math
 
 from hydro_force_control.algorithms import ALGORITHMS
-from hydro_force_control.control_loop import ControlLoop, JOINT_NAME, LoopSettings
+from hydro_force_control.control_loop import (ControlLoop, JOINT_NAME, LoopSettings,
+                                            WAITING_FOR_TARGET)
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.sensing import gauge_to_absolute
@@ -206,3 +207,114 @@ def test_no_input_raises_out_of_a_control_cycle(samples, algorithm):
         assert -1.0 <= c.u <= 1.0 and math.isfinite(c.f_d)
         if c.active:
             assert math.isfinite(c.f) and math.isfinite(c.v)
+
+
+# ---------------------------------------------------------------- targets (issue 20)
+def sensors(loop, k, position=0.1):
+    """Give ``loop`` one plausible sensor set at ``t = k T`` and no target; run a cycle."""
+    t = k * T
+    loop.pressure('head_pressure', gauge_to_absolute(1.0e6), t)
+    loop.pressure('rod_pressure', gauge_to_absolute(0.8e6), t)
+    loop.joint((JOINT_NAME,), (position + 1e-5 * k,), (), t)
+    return loop.cycle(t)
+
+
+def test_a_started_loop_without_a_target_keeps_the_valve_closed_not_towards_0_n():
+    # The old loop started at f_d = 0 and drove a held contact towards 0 N (issue 20, 4).
+    loop = ControlLoop()
+    assert loop.f_d is None
+    for k in range(50):
+        c = sensors(loop, k)
+        assert c.u == 0.0 and not c.active and c.reason == WAITING_FOR_TARGET
+        assert math.isnan(c.f_d)        # the record says "no target", not 0 N
+    assert loop.target(700.0) == ''
+    c = sensors(loop, 50)
+    assert c.active and c.f_d == 700.0 and c.u > 0.0
+    assert c.state.v_x_raw == pytest.approx(
+        (700.0 - c.f) * T / (loop.controller_params.proxy_mass
+                             + loop.controller_params.proxy_viscosity * T), rel=1e-12)
+
+
+def test_an_explicit_0_n_target_is_followed():
+    loop = ControlLoop()
+    assert loop.target(0.0) == ''
+    c = sensors(loop, 0)
+    assert c.active and c.f_d == 0.0
+
+
+@pytest.mark.parametrize('f_d, why', [
+    (1e9, 'outside the target range [0, 1500] N'),
+    (1500.001, 'outside the target range'),
+    (-1e9, 'negative: the contact force only pushes'),
+    (-1.0, 'negative'),
+    (math.inf, 'non-finite'), (math.nan, 'non-finite')])
+def test_a_target_outside_the_range_is_refused_and_the_last_valid_one_kept(f_d, why):
+    loop = running_loop()
+    assert loop.f_d == 300.0
+    msg = loop.target(f_d)
+    assert why in msg and 'holding the last valid target 300 N' in msg
+    assert loop.f_d == 300.0 and loop.target_refusal == msg
+    c = sensors(loop, 20)
+    assert c.active and c.f_d == 300.0
+    assert loop.target(400.0) == '' and loop.target_refusal == ''
+
+
+def test_a_refused_first_target_keeps_waiting():
+    loop = ControlLoop()
+    assert 'no valid target yet, valve closed' in loop.target(-5.0)
+    assert loop.counts['refused_targets'] == 1
+    c = sensors(loop, 0)
+    assert c.u == 0.0 and c.reason == WAITING_FOR_TARGET
+
+
+def test_the_range_bounds_are_accepted_and_configurable():
+    loop = ControlLoop(settings=LoopSettings(target_force_min=100.0, target_force_max=900.0))
+    assert loop.target(100.0) == '' and loop.target(900.0) == ''
+    assert 'outside the target range [100, 900] N' in loop.target(50.0)
+    assert loop.f_d == 900.0
+
+
+@pytest.mark.parametrize('changes, match', [
+    ({'target_force_min': -1.0}, 'target_force_min must be >= 0'),
+    ({'target_force_max': 0.0}, 'target_force_max must be > 0'),
+    ({'target_force_max': math.inf}, 'target_force_max must be a finite number'),
+    ({'target_force_min': 800.0, 'target_force_max': 700.0}, 'target_force_min .* must be <')])
+def test_the_target_range_is_validated(changes, match):
+    with pytest.raises(ValueError, match=match):
+        LoopSettings(**changes)
+
+
+def test_the_target_range_must_lie_inside_the_force_limits():
+    hi = QuasiStaticModel(ActuatorParams()).force_limits()[1]
+    ControlLoop(settings=LoopSettings(target_force_max=hi))
+    with pytest.raises(ValueError, match=r'inside the force limits \[-1100, 1608\] N'):
+        ControlLoop(settings=LoopSettings(target_force_max=hi + 1.0))
+    with pytest.raises(ValueError, match='inside the force limits'):
+        # A smaller head relief: the default 1500 N lies beyond it.
+        ControlLoop(actuator=ActuatorParams(P_hM=1.0e6))
+
+
+def test_a_new_range_drops_a_held_target_outside_it():
+    loop = running_loop()
+    loop.reconfigure(target_range=(0.0, 1000.0))
+    assert loop.f_d == 300.0 and loop.target_refusal == ''
+    loop.reconfigure(target_range=(0.0, 200.0))
+    assert loop.f_d is None and 'held target 300 N outside the new target range' in \
+        loop.target_refusal
+    assert sensors(loop, 20).reason == WAITING_FOR_TARGET
+    assert loop.settings.target_range == (0.0, 200.0)
+    assert 'outside' in loop.target(300.0)
+
+
+def test_a_profile_inside_the_range_is_followed_as_before_and_outside_refused():
+    levels = {0.0: 200.0, 0.1: 2000.0, 0.2: -50.0, 0.3: 700.0}
+
+    def profile(t):
+        return [v for t0, v in sorted(levels.items()) if t >= t0 - 1e-12][-1]
+
+    loop = ControlLoop(profile=profile)
+    seen = [sensors(loop, k).f_d for k in range(40)]
+    assert seen[:10] == [200.0] * 10
+    assert seen[10:30] == [200.0] * 20        # 2000 N and -50 N refused, 200 N held
+    assert seen[30:] == [700.0] * 10
+    assert loop.counts['refused_targets'] == 20

@@ -4,19 +4,22 @@ Force controller node: a thin rclpy adapter over the control loop (``control_loo
 Subscribes ``target_force``, ``head_pressure``, ``rod_pressure`` and ``joint_states``; publishes
 ``valve_command`` every ``period`` on the node clock and ``~/state`` every cycle; ``~/enable``
 arms and disarms (topics, types and QoS: :mod:`hydro_force_control.ros.interfaces`). Everything
-a cycle does (plausibility, velocity, target clamp, fail-closed supervision, the algorithm's
+a cycle does (plausibility, velocity, target range, fail-closed supervision, the algorithm's
 step) is the control loop's, shared with ``simulate()`` and bag replay; this node converts
 messages, owns the timer and reports on ``/diagnostics``. In ``lockstep`` the cycle runs once
 per complete sensor set stamped by the plant instead of on the timer, so a run reproduces
 ``simulate()``, and the node's time is the sensor stamps (``common.StampClock``: no ``/clock``
 subscription). It fails closed (u = 0, ERROR) when sensor data is stale, absent or
-implausible, when a cycle fails, and while another node publishes on ``valve_command``.
+implausible, when a cycle fails, and while another node publishes on ``valve_command``; it
+keeps the valve closed (WARN "waiting for target_force") until its first valid target, and
+refuses a target outside ``[target_force_min, target_force_max]`` (ERROR, the last valid one
+kept). ``target_force`` is transient local, so a (re)started controller gets the last target.
 """
 
 from array import array
 import math
 
-from hydro_force_control.control_loop import STATE_FIELDS
+from hydro_force_control.control_loop import STATE_FIELDS, WAITING_FOR_TARGET
 from hydro_force_control.ros.interfaces import COMMAND_TOPIC, service, STATE_TOPIC, TARGET_TOPIC
 from hydro_force_control.ros.nodes.common import (ConfigError, diagnostic_array,
                                                   drop_event_handlers, ERROR, OK, ParameterGlue,
@@ -61,6 +64,7 @@ class ControllerNode(Node):
         self._commander = ''     # another publisher on valve_command ('' when alone)
         self._no_subscriber = False
         self._subscribers = 0
+        self._target_refusal = ''
 
         # Endpoints from the interface table (ros/interfaces.py); sensors reliable in lockstep.
         sensor_qos = 'sensor_lockstep' if self.lockstep else None
@@ -104,7 +108,12 @@ class ControllerNode(Node):
             self.get_logger().warning(text)
 
     def _on_target(self, msg):
-        self._warn('target', self.loop.target(msg.data))
+        refused = self.loop.target(msg.data)
+        if refused and self.throttle.ready('target', self._now()):
+            self.get_logger().error(refused)
+        if refused != self._target_refusal:
+            self._target_refusal = refused
+            self._publish_diagnostics()
 
     def _on_pressure(self, stream, msg):
         if self.stamp_clock is not None:
@@ -146,7 +155,8 @@ class ControllerNode(Node):
         if cfg is None:
             return
         old_period = self.loop.period
-        self.loop.reconfigure(cfg.controller, cfg.actuator, cfg.loop.sensor_timeout)
+        self.loop.reconfigure(cfg.controller, cfg.actuator, cfg.loop.sensor_timeout,
+                              cfg.loop.target_range)
         self.throttle.interval = cfg.node.warn_throttle
         if cfg.controller.period != old_period and self.timer is not None:
             self.destroy_timer(self.timer)
@@ -172,10 +182,15 @@ class ControllerNode(Node):
             d[i] = x
         self._state_msg.data = d
         self.pub_state.publish(self._state_msg)
+        waiting = c.reason == WAITING_FOR_TARGET
+        if waiting and self.throttle.ready('waiting', now):
+            # Repeated (throttled): whoever looks at the log later still learns why u = 0.
+            self.get_logger().warning(f'valve closed (u = 0): {c.reason}; publish a target '
+                                      f'on {TARGET_TOPIC} (transient local)')
         if previous is None or c.reason != previous.reason:
             if c.fault:
                 self.get_logger().error(c.fault)
-            elif c.reason:
+            elif c.reason and not waiting:
                 self.get_logger().warning(f'valve closed (u = 0): {c.reason}')
             elif previous is not None:
                 self.get_logger().info('control resumed (the valve closed until now: '
@@ -253,6 +268,8 @@ class ControllerNode(Node):
                      for s in stale if s in loop.rejected]
             if notes:
                 message += '; ' + '; '.join(notes)
+        elif loop.target_refusal:
+            level, message = ERROR, loop.target_refusal
         elif not sup.armed:
             level, message = WARN, 'disarmed (u = 0)'
         elif c is not None and not c.active:
@@ -270,7 +287,8 @@ class ControllerNode(Node):
                   'stabilizer_limited_fraction': counts['limited'] / ticks,
                   'stabilizer_branch': loop.algorithm.state.branch,
                   'dropped_messages': counts['dropped_messages'],
-                  'clamped_targets': counts['clamped_targets'],
+                  'refused_targets': counts['refused_targets'],
+                  'target_force': math.nan if loop.f_d is None else loop.f_d,
                   'implausible_samples': counts['implausible_samples'],
                   'wrong_joint_messages': counts['wrong_joint_messages'],
                   'cycle_faults': counts['faults'], 'cycles': counts['cycles'],
