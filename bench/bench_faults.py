@@ -338,7 +338,8 @@ def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
     f_state = STATE_FIELDS.index('f')
     bench.node.create_subscription(Float64MultiArray, 'controller/state',
                                    lambda m: forces.append(m.data[f_state]), reliable)
-    target = bench.node.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
+    from hydro_force_control.ros.nodes.common import qos    # target: transient local
+    target = bench.node.create_publisher(Float64, 'target_force', qos('target'))
     try:
         if not bench.spin_until(lambda: len(forces) > 10 and truth, 30.0) \
                 or not _settle(bench, target, forces, 200.0, 30.0):

@@ -207,7 +207,8 @@ class _Io:
         self.pub_r = self.node.create_publisher(FluidPressure, 'rod_pressure', q)
         self.pub_j = self.node.create_publisher(JointState, 'joint_states', q)
         self.pub_u = self.node.create_publisher(Float64, 'valve_command', q)
-        self.pub_target = self.node.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
+        from hydro_force_control.ros.nodes.common import qos    # target: transient local
+        self.pub_target = self.node.create_publisher(Float64, 'target_force', qos('target'))
         self.commands, self.states, self.delays, self.delayed, self.ticks = [], [], [], [], []
         self.pending = None         # send time of the sensor set not answered yet
         self.lost = 0

@@ -25,6 +25,7 @@ import math
 from hydro_force_control.control_loop import ControlLoop, JOINT_NAME, LoopSettings
 from hydro_force_control.controller import INITIAL_STATE
 from hydro_force_control.deadtime import delay_samples, DelayLine
+from hydro_force_control.hydraulics import QuasiStaticModel
 from hydro_force_control.sensing import gauge_to_absolute
 from hydro_force_control.sim.plant import HydraulicPlant
 import numpy as np
@@ -113,8 +114,13 @@ def simulate(scenario, progress=None):
     start_k = int(math.ceil(scenario.start_time / T - 1e-9))
     # Lockstep semantics, as the lockstep controller node: one sensor set stamped k T per
     # cycle, the velocity differenced over T, the start gate at exactly start_k T.
+    # The node's default target range, inside a smaller actuator's force limit if need be (a
+    # scenario declares no range; a profile inside it runs as it always did).
+    f_hM = QuasiStaticModel(scenario.actuator).force_limits()[1]
+    target_max = min(LoopSettings().target_force_max, f_hM)
     loop = ControlLoop(scenario.controller, scenario.actuator,
-                       LoopSettings(lockstep=True, algorithm=scenario.algorithm),
+                       LoopSettings(lockstep=True, algorithm=scenario.algorithm,
+                                    target_force_max=target_max),
                        dict(scenario.algorithm_options), start_time=start_k * T,
                        profile=scenario.target)
     delay = DelayLine(delay_samples(scenario.deadtime, T))

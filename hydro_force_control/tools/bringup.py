@@ -308,8 +308,9 @@ class Recorder:
                                       reliable)
         self.node.create_subscription(Float64MultiArray, 'plant/truth', self._on_truth,
                                       reliable)
-        self.pub_target = self.node.create_publisher(Float64, 'target_force',
-                                                     QoSProfile(depth=1))
+        # The interface table's QoS (transient local): the controller's subscription asks for it.
+        from hydro_force_control.ros.nodes.common import qos
+        self.pub_target = self.node.create_publisher(Float64, 'target_force', qos('target'))
         self.Float64 = Float64
         from std_srvs.srv import Trigger
         self.start_client = self.node.create_client(Trigger, 'plant/start')
@@ -583,7 +584,12 @@ def _run_in(directory, arguments, scenario, duration, target, lockstep, log_dir,
                     raise BringupError('the nodes did not come up for lockstep')
             recorder.start_client.call_async(recorder.Trigger.Request())
         # Real time: the scenario's clock starts when the loop controls (every node up and
-        # every sensor fresh), so no step of the profile falls into the start-up.
+        # every sensor fresh), so no step of the profile falls into the start-up. The controller
+        # waits for a target before it controls: the first value goes out now (transient local,
+        # so the controller gets it whenever it subscribes).
+        first = None if lockstep else (scenario.target(0.0) if scenario is not None else target)
+        if first is not None:
+            recorder.publish_target(first)
         while (recorder.first_state is None if lockstep else
                (recorder.first_active is None or recorder.truths.count == 0)):
             executor.spin_once(timeout_sec=0.05)

@@ -15,6 +15,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.nodegraph import NODES, parameter_overrides, ros_arguments
+from hydro_force_control.ros.nodes.common import qos
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.target import TargetProfile
@@ -51,7 +52,10 @@ def test_real_time_control_plant_kill_and_restart(ros, processes):
     relay_diag = []
     io.create_subscription(DiagnosticArray, '/diagnostics', lambda m: relay_diag.extend(
         s for s in m.status if s.name.endswith('deadtime_relay')), 10)
-    target = io.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
+    target = io.create_publisher(Float64, 'target_force', qos('target'))
+    # The controller waits for a target before it controls; transient local: it gets this one
+    # whenever it subscribes.
+    target.publish(Float64(data=500.0))
     assert ros.spin_until(lambda: len(states) > 10 and states[-1]['active'] == 1.0, 20.0), \
         processes.output(ctl)
 

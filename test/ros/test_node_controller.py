@@ -6,9 +6,11 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import Log
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.controller import ControllerParams
-from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
+from hydro_force_control.hydraulics import ActuatorParams
+from hydro_force_control.ros.nodes.common import qos
 from hydro_force_control.ros.nodes.controller_node import ControllerNode
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import pytest
@@ -34,7 +36,8 @@ class Rig:
         self.pub_h = io.create_publisher(FluidPressure, 'head_pressure', RELIABLE)
         self.pub_r = io.create_publisher(FluidPressure, 'rod_pressure', RELIABLE)
         self.pub_j = io.create_publisher(JointState, 'joint_states', RELIABLE)
-        self.pub_target = io.create_publisher(Float64, 'target_force', RELIABLE)
+        # The interface table's QoS (transient local): the controller asks for it.
+        self.pub_target = io.create_publisher(Float64, 'target_force', qos('target'))
         self.commands = []
         self.states = []
         self.diagnostics = []
@@ -171,19 +174,100 @@ def test_non_finite_messages_are_dropped(ros):
     counts = rig.node.loop.counts
     assert ros.spin_until(lambda: counts['dropped_messages'] > 5 and len(rig.commands) > 5, 3.0)
     assert all(u == 0.0 for u in rig.commands)      # head pressure never valid: stale
-    assert rig.node.loop.f_d == 0.0
+    assert rig.node.loop.f_d is None                # no valid target: none held
     assert 'head_pressure' in rig.node.loop.supervisor.stale(rig.node._now())
 
 
-def test_target_outside_force_limits_is_clamped(ros):
-    rig = Rig(ros)
+class Rosout:
+    """The log lines of the node ``name`` as they arrive on /rosout: (level, text)."""
+
+    def __init__(self, io, name='controller'):
+        self.lines = []
+        io.create_subscription(Log, '/rosout', lambda m: self.lines.append((m.level, m.msg))
+                               if m.name == name else None, 1000)
+
+    def has(self, level, *needles):
+        return any(lv == level and all(n in text for n in needles) for lv, text in self.lines)
+
+
+def _destroy(ros, node):
+    # A node process ending (kill -9 or a stop), in this process.
+    ros.executor.remove_node(node)
+    ros.nodes.remove(node)
+    node.destroy_node()
+
+
+def test_out_of_range_and_negative_targets_are_refused_and_the_last_valid_one_kept(ros):
+    # Issue 20, 5: 1e9 N was clamped to 1608 N and followed; -1e9 N to -1100 N, silently.
+    rig = Rig(ros, {'diagnostics_period': 0.2})
+    log = Rosout(rig.io)
     rig.wait_matched()
-    rig.target(1e6)
-    lo, hi = QuasiStaticModel().force_limits()
-    assert ros.spin_until(lambda: rig.node.loop.f_d == hi, 3.0)
-    rig.target(-1e6)
-    assert ros.spin_until(lambda: rig.node.loop.f_d == lo, 3.0)
-    assert rig.node.loop.counts['clamped_targets'] == 2
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.states and rig.states[-1]['active'] == 1.0
+                          and rig.states[-1]['f_d'] == 700.0, 10.0)
+    counts = rig.node.loop.counts
+    for value, needles in ((1e9, ('1e+09 N outside the target range [0, 1500] N',)),
+                           (-1e9, ('-1e+09 N outside', 'negative'))):
+        before = counts['refused_targets']
+        mark = len(rig.states)
+        rig.target(value)
+        assert ros.spin_until(lambda: counts['refused_targets'] > before, 10.0)
+        assert ros.spin_until(lambda: any(
+            d.level == DiagnosticStatus.ERROR and all(n in d.message for n in needles)
+            and 'holding the last valid target 700 N' in d.message
+            for d in rig.diagnostics), 10.0)
+        assert ros.spin_until(lambda: log.has(40, *needles), 10.0), log.lines[-5:]   # ERROR
+        assert ros.spin_until(lambda: len(rig.states) > mark + 20, 10.0)
+        assert all(s['f_d'] == 700.0 and s['active'] == 1.0 for s in rig.states[mark:])
+        rig.node.throttle.interval = 0.0     # the second refusal gets its own log line
+    rig.target(800.0)      # a valid target clears the error
+    assert ros.spin_until(lambda: rig.states[-1]['f_d'] == 800.0, 10.0)
+    assert ros.spin_until(lambda: rig.latest_level() == DiagnosticStatus.OK, 10.0)
+    values = {kv.key: kv.value for kv in rig.diagnostics[-1].values}
+    assert values['refused_targets'] == '2' and values['target_force'] == '800'
+
+
+def test_a_late_joining_controller_gets_a_target_published_once_before_it_started(ros):
+    # The README recipe publishes the target once; the topic keeps it (transient local).
+    io = ros.node('target_once')
+    pub = io.create_publisher(Float64, 'target_force', qos('target'))
+    pub.publish(Float64(data=650.0))
+    ros.spin_for(0.2)
+    rig = Rig(ros)
+    assert ros.spin_until(lambda: rig.node.loop.f_d == 650.0, 20.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0
+                          and rig.states and rig.states[-1]['f_d'] == 650.0, 20.0)
+
+
+def test_a_restarted_controller_without_a_target_keeps_the_valve_closed_and_warns(ros):
+    # Issue 20, 4: after kill -9 and a restart the old controller armed with f_d = 0 and drove
+    # a 705 N contact to 10 N, reporting "controlling".
+    rig = Rig(ros, {'diagnostics_period': 0.2})
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.commands and rig.commands[-1] > 0.0, 10.0)
+    # The one who sent the target is gone, and so is the controller.
+    rig.io.destroy_publisher(rig.pub_target)
+    _destroy(ros, rig.node)
+    ros.spin_for(0.3)                 # commands of the old controller still in flight
+    rig.commands.clear()
+    rig.states.clear()
+    rig.diagnostics.clear()
+    log = Rosout(rig.io)
+    rig.node = ros.add(ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('diagnostics_period', value=0.2)]))
+    assert ros.spin_until(lambda: len(rig.states) > 150, 30.0)     # sensors fresh, armed
+    assert all(u == 0.0 for u in rig.commands)
+    assert rig.commands and all(s['active'] == 0.0 and math.isnan(s['f_d'])
+                                for s in rig.states)
+    assert ros.spin_until(lambda: any(d.level == DiagnosticStatus.WARN
+                                      and 'waiting for target_force' in d.message
+                                      for d in rig.diagnostics), 10.0)
+    # Repeated (throttled, warn_throttle 1 s), not once per cycle.
+    assert ros.spin_until(lambda: sum(lv == 30 and 'waiting for target_force' in t
+                                      for lv, t in log.lines) >= 2, 20.0), log.lines[-5:]
+    warns = sum(lv == 30 and 'waiting for target_force' in t for lv, t in log.lines)
+    assert warns < rig.node.loop.counts['cycles'] / 10
 
 
 def test_enable_service_disarms_to_zero_and_rearms(ros):
@@ -315,6 +399,7 @@ def test_a_second_commander_on_valve_command_closes_the_valve_until_it_leaves(ro
 def test_a_command_with_no_subscriber_is_reported(ros):
     rig = Rig(ros, {'diagnostics_period': 0.1})
     rig.wait_matched()
+    rig.target(700.0)       # controlling (without a target it reports waiting for one)
     assert ros.spin_until(lambda: rig.diagnostics and not rig.node._no_subscriber, 3.0)
     # The test node is the only subscriber of valve_command: remove it.
     for sub in list(rig.io.subscriptions):

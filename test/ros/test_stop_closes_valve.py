@@ -9,6 +9,7 @@ destroys its publisher and waits for the reliable subscribers to acknowledge it.
 
 import signal
 
+from hydro_force_control.ros.nodes.common import qos
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -46,7 +47,7 @@ def test_controller_publishes_u_zero_when_it_stops(ros, processes, sig):
     io = ros.node('stop_controller_io')
     commands = []
     io.create_subscription(Float64, 'valve_command', lambda m: commands.append(m.data), RELIABLE)
-    target = io.create_publisher(Float64, 'target_force', RELIABLE)
+    target = io.create_publisher(Float64, 'target_force', qos('target'))
     _feed_sensors(io)
     io.create_timer(0.05, lambda: target.publish(Float64(data=500.0)))
     assert ros.spin_until(lambda: sum(u != 0.0 for u in commands) > 20, 20.0), \

@@ -16,6 +16,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hydro_force_control.ros.interfaces import STATE_FIELDS, TRUTH_FIELDS
 from hydro_force_control.ros.nodegraph import NODES, ros_arguments
+from hydro_force_control.ros.nodes.common import qos
 from hydro_force_control.ros.nodes.plant_node import PlantNode
 import pytest
 from rclpy.parameter import Parameter
@@ -151,7 +152,7 @@ def test_sigkill_of_a_peer_leaves_the_plant_closed(ros, processes, victim, after
     forces = []
     io.create_subscription(Float64MultiArray, 'controller/state', lambda m: forces.append(
         m.data[STATE_FIELDS.index('f')]), RELIABLE)
-    target = io.create_publisher(Float64, 'target_force', QoSProfile(depth=1))
+    target = io.create_publisher(Float64, 'target_force', qos('target'))
     assert ros.spin_until(lambda: len(forces) > 10 and listen.truth, 20.0), \
         [processes.output(p) for p in procs.values()]
 

@@ -190,8 +190,9 @@ class ControllerNode(Node):
         if previous is None or c.reason != previous.reason:
             if c.fault:
                 self.get_logger().error(c.fault)
-            elif c.reason and not waiting:
-                self.get_logger().warning(f'valve closed (u = 0): {c.reason}')
+            elif c.reason:
+                if not waiting:     # (logged above)
+                    self.get_logger().warning(f'valve closed (u = 0): {c.reason}')
             elif previous is not None:
                 self.get_logger().info('control resumed (the valve closed until now: '
                                        f'{previous.reason})')
