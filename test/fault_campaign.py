@@ -67,6 +67,19 @@ CAMPAIGN = (
      ('bag/test_bag_ros.py::test_a_full_disk',)),
     ('Bounded memory', 'bringup streams its trace to disk',
      ('tools/test_bringup_stream.py::',)),
+    ('Out-of-range and negative targets', '1e9 N, -1e9 N, -1 N, just above the range, NaN/inf '
+     '(refused, not clamped: the last valid target kept, ERROR naming the value); refused before '
+     'any valid one; a profile leaving the range; a new range excluding the held target; a '
+     'range outside force_limits() (refused at start-up and on change)',
+     ('core/test_control_loop.py::test_targets_', 'core/test_control_loop.py::test_target_range',
+      'ros/test_node_controller.py::test_out_of_range',
+      'ros/test_node_controller.py::test_the_target_range')),
+    ('Restart without a target', 'a started or restarted controller that has no target keeps '
+     'u = 0 with a WARN "waiting for target_force" (not f_d = 0 N); a late-joining controller '
+     'gets a target published once before it started (transient local)',
+     ('core/test_control_loop.py::test_without_a_target',
+      'ros/test_node_controller.py::test_a_late_joining',
+      'ros/test_node_controller.py::test_a_restarted')),
 )
 
 REPORT_ENV = 'HFC_FAULT_REPORT'

@@ -219,7 +219,7 @@ def sensors(loop, k, position=0.1):
     return loop.cycle(t)
 
 
-def test_a_started_loop_without_a_target_keeps_the_valve_closed_not_towards_0_n():
+def test_without_a_target_since_start_the_valve_stays_closed_not_towards_0_n():
     # The old loop started at f_d = 0 and drove a held contact towards 0 N (issue 20, 4).
     loop = ControlLoop()
     assert loop.f_d is None
@@ -235,7 +235,7 @@ def test_a_started_loop_without_a_target_keeps_the_valve_closed_not_towards_0_n(
                              + loop.controller_params.proxy_viscosity * T), rel=1e-12)
 
 
-def test_an_explicit_0_n_target_is_followed():
+def test_targets_of_0_n_given_explicitly_are_followed():
     loop = ControlLoop()
     assert loop.target(0.0) == ''
     c = sensors(loop, 0)
@@ -248,7 +248,7 @@ def test_an_explicit_0_n_target_is_followed():
     (-1e9, 'negative: the contact force only pushes'),
     (-1.0, 'negative'),
     (math.inf, 'non-finite'), (math.nan, 'non-finite')])
-def test_a_target_outside_the_range_is_refused_and_the_last_valid_one_kept(f_d, why):
+def test_targets_outside_the_range_are_refused_and_the_last_valid_one_kept(f_d, why):
     loop = running_loop()
     assert loop.f_d == 300.0
     msg = loop.target(f_d)
@@ -259,7 +259,7 @@ def test_a_target_outside_the_range_is_refused_and_the_last_valid_one_kept(f_d, 
     assert loop.target(400.0) == '' and loop.target_refusal == ''
 
 
-def test_a_refused_first_target_keeps_waiting():
+def test_targets_refused_before_any_valid_one_keep_the_loop_waiting():
     loop = ControlLoop()
     assert 'no valid target yet, valve closed' in loop.target(-5.0)
     assert loop.counts['refused_targets'] == 1
@@ -267,7 +267,7 @@ def test_a_refused_first_target_keeps_waiting():
     assert c.u == 0.0 and c.reason == WAITING_FOR_TARGET
 
 
-def test_the_range_bounds_are_accepted_and_configurable():
+def test_targets_on_the_range_bounds_are_accepted_and_the_range_configurable():
     loop = ControlLoop(settings=LoopSettings(target_force_min=100.0, target_force_max=900.0))
     assert loop.target(100.0) == '' and loop.target(900.0) == ''
     assert 'outside the target range [100, 900] N' in loop.target(50.0)
@@ -279,12 +279,12 @@ def test_the_range_bounds_are_accepted_and_configurable():
     ({'target_force_max': 0.0}, 'target_force_max must be > 0'),
     ({'target_force_max': math.inf}, 'target_force_max must be a finite number'),
     ({'target_force_min': 800.0, 'target_force_max': 700.0}, 'target_force_min .* must be <')])
-def test_the_target_range_is_validated(changes, match):
+def test_target_range_is_validated(changes, match):
     with pytest.raises(ValueError, match=match):
         LoopSettings(**changes)
 
 
-def test_the_target_range_must_lie_inside_the_force_limits():
+def test_target_range_must_lie_inside_the_force_limits():
     hi = QuasiStaticModel(ActuatorParams()).force_limits()[1]
     ControlLoop(settings=LoopSettings(target_force_max=hi))
     with pytest.raises(ValueError, match=r'inside the force limits \[-1100, 1608\] N'):
@@ -294,7 +294,7 @@ def test_the_target_range_must_lie_inside_the_force_limits():
         ControlLoop(actuator=ActuatorParams(P_hM=1.0e6))
 
 
-def test_a_new_range_drops_a_held_target_outside_it():
+def test_target_range_change_drops_a_held_target_outside_it():
     loop = running_loop()
     loop.reconfigure(target_range=(0.0, 1000.0))
     assert loop.f_d == 300.0 and loop.target_refusal == ''
@@ -306,7 +306,7 @@ def test_a_new_range_drops_a_held_target_outside_it():
     assert 'outside' in loop.target(300.0)
 
 
-def test_a_profile_inside_the_range_is_followed_as_before_and_outside_refused():
+def test_targets_of_a_profile_inside_the_range_are_followed_as_before_outside_refused():
     levels = {0.0: 200.0, 0.1: 2000.0, 0.2: -50.0, 0.3: 700.0}
 
     def profile(t):

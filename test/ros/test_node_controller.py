@@ -444,3 +444,35 @@ def test_the_end_of_a_closed_valve_and_applied_parameters_are_logged(ros, capfd)
     assert 'valve closed (u = 0): stale or absent sensor data' in err
     assert 'control resumed (the valve closed until now: stale or absent sensor data' in err
     assert 'parameters applied at a cycle boundary: estimated_deadtime = 0.5' in err
+
+
+def test_the_target_range_is_a_parameter_validated_on_change_and_applied(ros):
+    rig = Rig(ros, {'diagnostics_period': 0.2})
+    node = rig.node
+    assert node.get_parameter('target_force_min').value == 0.0
+    assert node.get_parameter('target_force_max').value == 1500.0
+    too_high = node.set_parameters([Parameter('target_force_max', value=2000.0)])[0]
+    assert not too_high.successful and 'inside the force limits [-1100, 1608] N' in \
+        too_high.reason
+    assert not node.set_parameters([Parameter('target_force_min', value=-1.0)])[0].successful
+    assert not node.set_parameters([Parameter('target_force_min', value=1600.0)])[0].successful
+    # A smaller actuator whose relief lies below the range is refused too.
+    small = node.set_parameters([Parameter('actuator.P_hM', value=1.0e6)])[0]
+    assert not small.successful and 'inside the force limits' in small.reason
+    rig.wait_matched()
+    rig.target(700.0)
+    assert ros.spin_until(lambda: rig.states and rig.states[-1]['f_d'] == 700.0
+                          and rig.states[-1]['active'] == 1.0, 10.0)
+    # Narrowed below the held target: it is dropped and the valve closes.
+    assert node.set_parameters([Parameter('target_force_max', value=500.0)])[0].successful
+    assert ros.spin_until(lambda: node.loop.settings.target_range == (0.0, 500.0), 10.0)
+    assert ros.spin_until(lambda: rig.states[-1]['active'] == 0.0 and rig.commands
+                          and rig.commands[-1] == 0.0, 10.0)
+    assert ros.spin_until(lambda: any(d.level == DiagnosticStatus.ERROR and
+                                      'held target 700 N outside the new target range'
+                                      in d.message for d in rig.diagnostics), 10.0)
+    rig.target(700.0)                                  # still outside: refused
+    assert ros.spin_until(lambda: node.loop.counts['refused_targets'] == 1, 10.0)
+    rig.target(450.0)
+    assert ros.spin_until(lambda: rig.states[-1]['f_d'] == 450.0
+                          and rig.states[-1]['active'] == 1.0, 10.0)
