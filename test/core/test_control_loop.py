@@ -4,7 +4,7 @@ import math
 
 from hydro_force_control.algorithms import ALGORITHMS
 from hydro_force_control.control_loop import (ControlLoop, JOINT_NAME, LoopSettings,
-                                            WAITING_FOR_TARGET)
+                                              WAITING_FOR_TARGET)
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams, QuasiStaticModel
 from hydro_force_control.sensing import gauge_to_absolute

@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import Log
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.controller import ControllerParams
 from hydro_force_control.hydraulics import ActuatorParams
@@ -14,6 +13,7 @@ from hydro_force_control.ros.nodes.common import qos
 from hydro_force_control.ros.nodes.controller_node import ControllerNode
 from hydro_force_control.sensing import ATMOSPHERIC_PRESSURE
 import pytest
+from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, JointState
