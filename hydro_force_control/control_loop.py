@@ -30,7 +30,8 @@ from hydro_force_control.supervisor import SENSOR_STREAMS, Supervisor
 #: Layout of one cycle's record: the controller node's ``~/state`` topic
 #: (std_msgs/Float64MultiArray, this order), bag replay's columns and the offline trace.
 #: ``branch``: :data:`~hydro_force_control.controller.BRANCH_CODES`; ``active``/``armed``: 0/1;
-#: ``position``: the encoder position (m) the cycle used.
+#: ``position``: the encoder position (m) the cycle used; ``f_d``: NaN while no valid target
+#: has arrived (the valve is then closed).
 #: ``stiffness_estimate`` (N/m) and ``deadtime_estimate`` (s): the ``K^_r`` and ``T^_d`` the
 #: cycle used (the configured values unless estimated online; NaN for an algorithm without).
 #: New fields go at the end: bag replay reads old bags, which lack them, as NaN.

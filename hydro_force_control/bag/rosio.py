@@ -51,11 +51,21 @@ def _subscription_qos(offered):
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
 
 
-def _publisher_qos(offered):
-    """Return the QoSProfile to replay a topic with, from its recorded offered profiles."""
+def _publisher_qos(offered, topic=''):
+    """
+    Return the QoSProfile to replay ``topic`` with, from its recorded offered profiles.
+
+    A package topic the interface table declares transient local (``target_force``) is
+    replayed so even from a bag recorded with a volatile publisher: the controller's
+    subscription asks for it, and a transient-local writer also reaches volatile readers.
+    """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     best_effort = any(q.reliability.name == 'BEST_EFFORT' for q in offered)
     transient = bool(offered) and all(q.durability.name == 'TRANSIENT_LOCAL' for q in offered)
+    declared = next((t for t in interfaces.TOPICS if t.path == topic), None)
+    if declared is not None and \
+            interfaces.QOS[declared.qos].get('durability') == 'transient_local':
+        transient = True
     # Endpoint info reports history "unknown" and depth 0; keep a queue for bursts.
     depth = max([q.depth for q in offered] + [10])
     return QoSProfile(
@@ -432,7 +442,7 @@ def play(path, rate=1.0, clock_hz=None, loop=False, topics=None, remaps=None, de
     counts = dict.fromkeys(selected, 0)
     try:
         pubs = {t: node.create_publisher(classes[t], remap.get(t, t),
-                                         _publisher_qos(selected[t][1])) for t in selected}
+                                         _publisher_qos(selected[t][1], t)) for t in selected}
         clock_pub = None
         if clock_hz is not None:
             from rosgraph_msgs.msg import Clock
