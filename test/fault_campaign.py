@@ -76,10 +76,12 @@ CAMPAIGN = (
       'ros/test_node_controller.py::test_the_target_range')),
     ('Restart without a target', 'a started or restarted controller that has no target keeps '
      'u = 0 with a WARN "waiting for target_force" (not f_d = 0 N); a late-joining controller '
-     'gets a target published once before it started (transient local)',
+     'gets a target published once before it started (transient local); a controller process '
+     'killed -9 and restarted gets the target sent once',
      ('core/test_control_loop.py::test_without_a_target',
       'ros/test_node_controller.py::test_a_late_joining',
-      'ros/test_node_controller.py::test_a_restarted')),
+      'ros/test_node_controller.py::test_a_restarted',
+      'ros/test_stop_closes_valve.py::test_a_restarted')),
 )
 
 REPORT_ENV = 'HFC_FAULT_REPORT'

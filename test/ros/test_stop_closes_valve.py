@@ -80,3 +80,40 @@ def test_relay_drops_its_queue_and_publishes_u_zero_when_it_stops(ros, processes
     assert 'stopping: published u = 0 on /valve_command_delayed' in out, out
     queued = int(out.split('(valve closed; ')[1].split()[0])
     assert 20 <= queued <= 40, out          # ~T_d / 10 ms of commands were still queued
+
+
+def test_a_restarted_controller_process_gets_the_target_sent_once_and_never_unloads(
+        ros, processes):
+    """
+    Issue 20, 4: kill -9 and a restart with the target sent once (the README's recipe).
+
+    The old controller armed with f_d = 0 and drove a held 705 N contact towards 0 N. Now the
+    target publisher (transient local, still alive) hands the restarted one the last target;
+    until it arrives the valve stays closed.
+    """
+    from hydro_force_control.control_loop import STATE_FIELDS
+    from std_msgs.msg import Float64MultiArray
+    io = ros.node('restart_io')
+    states = []
+    io.create_subscription(Float64MultiArray, 'controller/state', lambda m: states.append(
+        dict(zip(STATE_FIELDS, m.data))), RELIABLE)
+    _feed_sensors(io)
+    target = io.create_publisher(Float64, 'target_force', qos('target'))
+    target.publish(Float64(data=700.0))      # once, before any controller runs
+    first = processes.start('controller', '-p', 'controller:start_armed:=true')
+    assert ros.spin_until(lambda: sum(s['active'] == 1.0 and s['f_d'] == 700.0
+                                      for s in states) > 20, 30.0), processes.output(first)
+    first.kill()                              # kill -9
+    first.wait(timeout=10.0)
+    ros.spin_for(0.3)                         # its last states in flight
+    states.clear()
+    second = processes.start('controller', '-p', 'controller:start_armed:=true')
+    assert ros.spin_until(lambda: sum(s['active'] == 1.0 for s in states) > 20, 30.0), \
+        processes.output(second)
+    # Every cycle of the restarted controller either waited (valve closed, no target) or
+    # pushed towards the 700 N it got from the topic: never towards 0 N.
+    for s in states:
+        if s['active'] == 1.0:
+            assert s['f_d'] == 700.0, s
+        else:
+            assert s['u'] == 0.0 and (s['f_d'] != s['f_d'] or s['f_d'] == 700.0), s
