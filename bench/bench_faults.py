@@ -145,7 +145,7 @@ def _number(values, key):
 
 
 def _flood_once(bench, rate, seconds, deadtime, tmp, bare=False, **relay_parameters):
-    from hydro_force_control.ros.nodes.common import qos
+    from hydro_force_control.ros.nodes.topics import qos
     from std_msgs.msg import Float64
     load = os.getloadavg()[0]
     if bare:
@@ -338,7 +338,7 @@ def watchdog_once(victim, after_step, deadtime=DEADTIME, command_timeout=None,
     f_state = STATE_FIELDS.index('f')
     bench.node.create_subscription(Float64MultiArray, 'controller/state',
                                    lambda m: forces.append(m.data[f_state]), reliable)
-    from hydro_force_control.ros.nodes.common import qos    # target: transient local
+    from hydro_force_control.ros.nodes.topics import qos    # target: transient local
     target = bench.node.create_publisher(Float64, 'target_force', qos('target'))
     try:
         if not bench.spin_until(lambda: len(forces) > 10 and truth, 30.0) \

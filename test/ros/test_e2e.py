@@ -15,11 +15,11 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from hydro_force_control.control_loop import STATE_FIELDS
 from hydro_force_control.ros.nodegraph import NODES, parameter_overrides, ros_arguments
-from hydro_force_control.ros.nodes.common import qos
+from hydro_force_control.ros.nodes.topics import qos
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.target import TargetProfile
-from hydro_force_control.tools import bringup
+from hydro_force_control.tools import bringup_engine
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -45,8 +45,11 @@ def test_real_time_control_plant_kill_and_restart(ros, processes):
     states, commands, delays = [], [], []
     io.create_subscription(Float64MultiArray, 'controller/state',
                            lambda m: states.append(dict(zip(STATE_FIELDS, m.data))), RELIABLE)
-    io.create_subscription(Float64, 'valve_command',
-                           lambda m: commands.append((time.monotonic(), m.data)), RELIABLE)
+    # Each command with the time the controller published it (the DDS source timestamp, the
+    # system clock): on a loaded machine this process can take a command from its queue long
+    # after it was sent, and the fail-closed time is the controller's, not this reader's.
+    io.create_subscription(Float64, 'valve_command', lambda m, info: commands.append(
+        (info['source_timestamp'] * 1e-9, m.data)), RELIABLE)
     io.create_subscription(Float64, 'deadtime_relay/measured_delay',
                            lambda m: delays.append(m.data), RELIABLE)
     relay_diag = []
@@ -80,11 +83,21 @@ def test_real_time_control_plant_kill_and_restart(ros, processes):
     # Kill the plant: u = 0 within sensor_timeout + one period of the last sensor data.
     plant.kill()
     plant.wait(timeout=5.0)
-    killed = time.monotonic()
-    ros.spin_for(0.1 + 0.01 + 0.1)
+    killed = time.time()
+    bound = 0.1 + 0.01 + 0.03
+    # Wait for the first u = 0 and for the commands published 0.1 s beyond the bound, however
+    # late a loaded machine delivers them (a fixed wait can end before they arrive).
+    assert ros.spin_until(lambda: any(t > killed and u == 0.0 for t, u in commands)
+                          and commands[-1][0] > killed + bound + 0.1, 20.0), \
+        (f'not observed: u = 0 and the commands up to {bound + 0.1:.2f} s after the plant was '
+         f'killed (received: {[(round(t - killed, 3), u) for t, u in commands[-5:]]} (s after '
+         f'the kill, u); load {os.getloadavg()[0]:.2f})')
     zero = [t for t, u in commands if t > killed and u == 0.0]
-    assert zero and zero[0] - killed <= 0.1 + 0.01 + 0.03, 'controller did not fail closed'
-    assert all(u == 0.0 for t, u in commands if t > killed + 0.1 + 0.01 + 0.03)
+    assert zero[0] - killed <= bound, \
+        (f'controller did not fail closed in time: u = 0 published {zero[0] - killed:.3f} s '
+         f'after the plant was killed (bound {bound} s: sensor_timeout + a period + 30 ms; '
+         f'load {os.getloadavg()[0]:.2f})')
+    assert all(u == 0.0 for t, u in commands if t > killed + bound)
 
     # A new plant: control resumes (from a reset proxy) and reaches the target again.
     processes.start('plant', *_ros_args('plant'))
@@ -126,9 +139,11 @@ def test_lockstep_run_reproduces_the_offline_trace(name, stabilizer, deadtime, a
                                           **extensions),
                        target=TargetProfile.steps([0.0, 500.0, 800.0], [0.0, 0.5, 1.5]),
                        algorithm=algorithm[0], algorithm_options=algorithm[1])
-    trace, metrics, codes = bringup.run({}, scenario, lockstep=True)
+    result = bringup_engine.run({}, scenario, lockstep=True)
+    trace, metrics, codes = result.trace, result.metrics, result.exit_codes
     offline = simulate(scenario)
-    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}
+    assert codes == {'controller': 0, 'deadtime_relay': 0, 'plant': 0}, \
+        f'{codes} (-9: killed, it had not exited 10 s after its SIGINT)'
     assert len(trace) == len(offline) == scenario.steps
     np.testing.assert_array_equal(trace.t, offline.t)
     np.testing.assert_array_equal(trace.f_d, offline.f_d)
@@ -212,7 +227,10 @@ def test_bringup_prints_strict_json_with_the_same_metrics_in_real_time_and_locks
     assert rt['max_force'] == pytest.approx(ls['max_force'], abs=MAX_FORCE_TOLERANCE)
 
 
-@pytest.mark.xfail(strict=True, reason=(
+# Not strict: the real-time values spread from run to run (the ranges below), and one run can
+# land within the tolerances by chance (seen once in a quiet run); that is luck, not a fix of
+# the DDS hops, so an XPASS must not fail the suite. What must agree is tested above.
+@pytest.mark.xfail(strict=False, reason=(
     'real time adds up to a cycle per DDS hop to the deadtime: overshoot 5.0-35.3 % vs 3.8 % '
     'in lockstep, settling 0.33-0.79 s vs 0.41 s, steady RMS 2.2-77 N vs 2.1 N (11 runs)'))
 def test_bringup_plateau_values_agree_in_real_time_and_lockstep(bringup_runs):
