@@ -50,6 +50,17 @@ def test_disarm_and_start_time_hold_the_valve_closed():
     assert s.decide(1.0).reset
 
 
+def test_a_hold_of_the_caller_keeps_the_valve_closed_and_resets_on_release():
+    # The control loop holds while it has no target (issue 20): release resets the proxy.
+    s = Supervisor(0.1)
+    for name in s.streams:
+        s.received(name, 0.0)
+    d = s.decide(0.0, hold='waiting for target_force')
+    assert not d.active and d.reason == 'waiting for target_force' and not d.reset
+    d = s.decide(0.01)
+    assert d.active and d.reset
+
+
 def test_time_running_backwards_forgets_the_streams():
     s = Supervisor(0.1)
     for name in s.streams:
