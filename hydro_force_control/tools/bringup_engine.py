@@ -390,6 +390,12 @@ class _Graph:
         self.start()
         steps = int(round(duration / self.period)) if math.isfinite(duration) else None
         try:
+            if not self.lockstep:
+                # The controller waits for a target before it controls: the first value goes
+                # out now (transient local: it reaches the controller whenever it subscribes).
+                first = self.scenario.target(0.0) if self.scenario is not None else target
+                if first is not None:
+                    self.recorder.publish_target(first)
             t0 = self._wait_for_start(startup_timeout)
             wall0 = time.monotonic()
             try:

@@ -98,8 +98,9 @@ class Recorder:
                                       reliable)
         self.node.create_subscription(Float64MultiArray, 'plant/truth', self._on_truth,
                                       reliable)
-        self.pub_target = self.node.create_publisher(Float64, 'target_force',
-                                                     QoSProfile(depth=1))
+        # The interface table's QoS (transient local): the controller's subscription asks for it.
+        from hydro_force_control.ros.nodes.topics import qos
+        self.pub_target = self.node.create_publisher(Float64, 'target_force', qos('target'))
         self.Float64 = Float64
         from std_srvs.srv import Trigger
         self.start_client = self.node.create_client(Trigger, 'plant/start')
