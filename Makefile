@@ -26,11 +26,11 @@ $(STAMP): requirements.txt constraints.txt setup.py package.xml
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
-# The whole suite on two pytest-xdist workers (one DDS domain each, test/conftest.py; a test
-# file stays on one worker, so its module fixtures run once); exits non-zero when a test fails,
-# and always removes Fast DDS shared memory. `make test PYTEST_ARGS="-n 0"` runs it serially.
+# The whole suite; exits non-zero when a test fails, and always removes Fast DDS shared memory.
+# `make test PYTEST_ARGS="-n 2 --dist loadfile"` runs it on two pytest-xdist workers, one DDS
+# domain each (test/conftest.py): faster, but the real-time DDS tests then load each other.
 test: venv
-	@$(ROS_ENV) $(PY) -m pytest -n 2 --dist loadfile $(PYTEST_ARGS); rc=$$?; \
+	@$(ROS_ENV) $(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
 	$(VENV)/bin/fastdds shm clean >/dev/null 2>&1 || true; exit $$rc
 
 FAST := not ros and not slow and not docs and not linter and not flake8 and not pep257

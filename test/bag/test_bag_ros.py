@@ -184,10 +184,13 @@ def test_rosbags_bag_played_into_a_sim_time_controller_matches_offline_replay(
                            lambda m: rows.append(list(m.data)), RELIABLE)
     assert ros.spin_until(lambda: io.count_publishers('controller/state') > 0, 15.0), \
         processes.output(ctl)
-    player = _bag_cmd('play', str(path), '--clock', '1000', '--wait-for-subscribers', '15',
-                      '--delay', '0.5')
+    # At a quarter of the recorded rate each sensor message is due 20 ms of wall time before
+    # the tick it feeds (5 ms at rate 1): the comparison below is about the controller's
+    # arithmetic on played inputs, not about how fast a loaded machine delivers them.
+    player = _bag_cmd('play', str(path), '--clock', '1000', '--rate', '0.25',
+                      '--wait-for-subscribers', '15', '--delay', '0.5')
     try:
-        end = time.monotonic() + 20.0
+        end = time.monotonic() + 40.0
         while player.poll() is None and time.monotonic() < end:
             ros.spin_for(0.05)
         ros.spin_for(0.3)
