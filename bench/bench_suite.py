@@ -25,7 +25,10 @@ NO_FLOOR = "none: the lane's work is its tests"
 def run(target):
     """Run ``make <target>``; return (wall seconds, exit code, pytest's closing line)."""
     start = time.monotonic()
-    proc = subprocess.run(['make', target], cwd=ROOT, capture_output=True, text=True)
+    # HFC_BENCH_SUITE: the suite's checks of bench/results.json allow the section this
+    # measurement has not written yet (test/package/test_bench_results.py).
+    env = dict(os.environ, HFC_BENCH_SUITE='1')
+    proc = subprocess.run(['make', target], cwd=ROOT, capture_output=True, text=True, env=env)
     wall = time.monotonic() - start
     lines = [ln for ln in (proc.stdout + proc.stderr).splitlines()
              if re.search(r'\d+ (passed|failed)', ln)]

@@ -18,20 +18,28 @@ def test_the_committed_results_file_is_well_formed():
     assert results.problems(data) == []
 
 
+def _measuring():
+    # `make bench BENCH=suite` times this suite: while it runs, the suite section it is
+    # measuring cannot be in the file yet (bench_suite sets this for its child runs).
+    import os
+    return {'suite'} if os.environ.get('HFC_BENCH_SUITE') == '1' else set()
+
+
 def test_every_figure_the_docs_name_is_in_the_results_file():
     data = results.load()
     known = results.figures(data)
     for name in results.TABLES:
         ids = results.table_ids(name, data)
         assert ids, name
-        assert [i for i in ids if i not in known] == [], name
+        missing = [i for i in ids if i not in known and i.split('.')[0] not in _measuring()]
+        assert missing == [], name
 
 
 def test_every_section_of_the_bench_is_in_the_results_file():
     # One full `python -m bench` run: every module has its section.
     from pathlib import Path
     modules = {p.stem[len('bench_'):] for p in Path(results.__file__).parent.glob('bench_*.py')}
-    assert set(results.load()['sections']) == modules
+    assert set(results.load()['sections']) | _measuring() == modules
 
 
 def _figure(**changes):
