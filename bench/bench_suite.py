@@ -19,7 +19,7 @@ import time
 from bench.report import figure, LoadWatch
 
 ROOT = Path(__file__).resolve().parents[1]
-NO_FLOOR = "none: the lane's work is its tests"
+NO_FLOOR = "the lane's work is its tests"
 
 
 def run(target):
