@@ -48,3 +48,20 @@ def load_yaml(path):
 def parse_yaml(text):
     """Return the YAML document ``text`` parsed with the float rules of :func:`load_yaml`."""
     return yaml.load(text, Loader=_Loader)
+
+
+def load_study_file(path, required, quick=False):
+    """
+    Read a study's YAML file: a mapping with every key of ``required``.
+
+    With ``quick`` its ``quick`` mapping replaces top-level keys (the reduced set of the
+    command's ``--quick``). Raises a one-line ``ValueError`` naming a missing key.
+    """
+    spec = load_yaml(path)
+    quick_spec = spec.pop('quick', {}) or {}
+    if quick:
+        spec.update(quick_spec)
+    for key in required:
+        if key not in spec:
+            raise ValueError(f'{path}: missing key {key!r}')
+    return spec

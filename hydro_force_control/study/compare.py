@@ -33,7 +33,7 @@ from hydro_force_control.study.compare_verdict import (  # noqa: F401
     ranking, score, verdict, verdict_lines)
 from hydro_force_control.study.experiments import Experiment, run_experiment
 from hydro_force_control.study.results import Value
-from hydro_force_control.yamlio import load_yaml
+from hydro_force_control.yamlio import load_study_file
 import numpy as np
 
 CONFIG_PATH = config_dir() / 'compare.yaml'
@@ -67,14 +67,8 @@ class Case:
 # ---------------------------------------------------------------- the set of runs
 def load_config(path=CONFIG_PATH, quick=False):
     """Read the comparison file; with ``quick`` its ``quick`` mapping replaces top-level keys."""
-    spec = load_yaml(path)
-    quick_spec = spec.pop('quick', {}) or {}
-    if quick:
-        spec.update(quick_spec)
-    for key in ('controllers', 'base', 'e3', 'sweep_profile', 'deadtime_sweep',
-                'stiffness_sweep', 'chirp'):
-        if key not in spec:
-            raise ValueError(f'{path}: missing key {key!r}')
+    spec = load_study_file(path, ('controllers', 'base', 'e3', 'sweep_profile', 'deadtime_sweep',
+                                  'stiffness_sweep', 'chirp'), quick)
     # Every registered force controller takes part: the file gives labels and settings to
     # those that need them (the paper's two variants); any other one runs under its registry
     # name. An excitation (the identification run) tracks no target: it does not compete.

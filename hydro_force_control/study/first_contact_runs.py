@@ -24,7 +24,7 @@ from hydro_force_control.sim.plant import PlantParams
 from hydro_force_control.sim.scenario import Scenario
 from hydro_force_control.sim.simulation import simulate
 from hydro_force_control.study.metrics import contact_losses, plateau_metrics
-from hydro_force_control.yamlio import load_yaml
+from hydro_force_control.yamlio import load_study_file
 import numpy as np
 
 CONFIG_PATH = config_dir() / 'first_contact.yaml'
@@ -129,14 +129,9 @@ def prior_tag(prior):
 # ---------------------------------------------------------------- the set of runs
 def load_config(path=CONFIG_PATH, quick=False):
     """Read the study file; with ``quick`` its ``quick`` mapping replaces top-level keys."""
-    spec = load_yaml(path)
-    quick_spec = spec.pop('quick', {}) or {}
-    if quick:
-        spec.update(quick_spec)
-    for key in ('preset', 'controllers', 'reference', 'recommended', 'base', 'deadtimes',
-                'environments', 'targets', 'gaps', 'priors', 'duration'):
-        if key not in spec:
-            raise ValueError(f'{path}: missing key {key!r}')
+    spec = load_study_file(path, ('preset', 'controllers', 'reference', 'recommended', 'base',
+                                  'deadtimes', 'environments', 'targets', 'gaps', 'priors',
+                                  'duration'), quick)
     labels = [c.get('label') for c in spec['controllers']]
     if len(set(labels)) != len(labels):
         raise ValueError(f'{path}: controller labels must be unique, got {labels}')

@@ -106,13 +106,22 @@ def test_rewrite_replaces_values_and_blocks_and_keeps_the_rest():
     assert new == 'v <!-- gen s.a .1f -->2.2<!-- /gen --> w\n<!-- gen tbl -->\nT\n<!-- /gen -->\nz'
 
 
-def test_check_lists_a_stale_marker_and_writes_nothing(tmp_path, monkeypatch):
-    (tmp_path / 'docs' / 'results').mkdir(parents=True)
-    (tmp_path / 'README.md').write_text('a <!-- gen tune.x .1f -->9.9<!-- /gen --> b\n')
-    results.write(tmp_path / 'docs' / 'results' / 'tune.json', 'tune',
-                  {'x': results.Value(1.25, 's')})
-    monkeypatch.setattr(docs, 'ROOT', tmp_path)
-    monkeypatch.setattr(docs, 'blocks', dict)
+@pytest.fixture
+def one_page(tmp_path, monkeypatch):
+    # A checkout of one README and the results of one study (tune.x = 1.25 s), no blocks.
+    def make(readme):
+        (tmp_path / 'docs' / 'results').mkdir(parents=True)
+        (tmp_path / 'README.md').write_text(readme)
+        results.write(tmp_path / 'docs' / 'results' / 'tune.json', 'tune',
+                      {'x': results.Value(1.25, 's')})
+        monkeypatch.setattr(docs, 'ROOT', tmp_path)
+        monkeypatch.setattr(docs, 'blocks', dict)
+        return tmp_path
+    return make
+
+
+def test_check_lists_a_stale_marker_and_writes_nothing(one_page):
+    tmp_path = one_page('a <!-- gen tune.x .1f -->9.9<!-- /gen --> b\n')
     assert docs.main(['--check']) == 1
     assert '9.9' in (tmp_path / 'README.md').read_text()
     assert docs.main(['--tables']) == 0
@@ -120,13 +129,8 @@ def test_check_lists_a_stale_marker_and_writes_nothing(tmp_path, monkeypatch):
     assert docs.main(['--check']) == 0
 
 
-def test_an_unknown_key_is_an_error(tmp_path, monkeypatch):
-    (tmp_path / 'docs' / 'results').mkdir(parents=True)
-    (tmp_path / 'README.md').write_text('a <!-- gen tune.nope .1f -->9.9<!-- /gen --> b\n')
-    results.write(tmp_path / 'docs' / 'results' / 'tune.json', 'tune',
-                  {'x': results.Value(1.25, 's')})
-    monkeypatch.setattr(docs, 'ROOT', tmp_path)
-    monkeypatch.setattr(docs, 'blocks', dict)
+def test_an_unknown_key_is_an_error(one_page):
+    one_page('a <!-- gen tune.nope .1f -->9.9<!-- /gen --> b\n')
     assert docs.main(['--check']) == 2
 
 
